@@ -1,0 +1,41 @@
+# Two commands for a newcomer: `make train` and `make test`.
+# Both create .venv/ when missing, install the package with its extras and the
+# system GL libraries MuJoCo needs for headless rendering, then do their job.
+
+PYTHON ?= python3
+VENV ?= .venv
+TORCH ?= torch==2.13.0
+ENV_ID ?= RoboKoop/cartpole-swingup-v0
+TRAIN_ARGS ?= -params n_timesteps:12500
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup train test lint system-libs
+
+setup: system-libs $(STAMP)
+
+$(STAMP): setup.cfg pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet "$(TORCH)"
+	$(PY) -m pip install --quiet -e ".[zoo,tests]"
+	touch $(STAMP)
+
+# EGL through Mesa renders MuJoCo on the CPU (llvmpipe); install it only when missing.
+system-libs:
+	@if ! ldconfig -p | grep -q 'libEGL.so.1' || ! ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; then \
+		echo "Installing the EGL/Mesa libraries MuJoCo needs for headless rendering"; \
+		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+			libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglfw3 ; \
+	fi
+
+# Train RoboKoop on the default task through the RL Zoo (CPU profile), with a progress bar; the model is saved under logs/.
+train: setup
+	$(PY) zoo_scripts/train.py --algo robokoop --env $(ENV_ID) -conf hyperparams/robokoop.yml --progress $(TRAIN_ARGS)
+
+lint: setup
+	$(VENV)/bin/ruff check sb3_robokoop tests zoo_scripts custom_envs.py
+
+test: lint
+	$(VENV)/bin/python -m pytest -q

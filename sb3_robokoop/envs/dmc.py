@@ -1,0 +1,177 @@
+"""dm-control suite tasks as Gymnasium environments with pixel observations.
+
+Built on shimmy's ``DmControlCompatibilityV0``: the physics, the task reward and the
+1000-step time limit are dm-control's own; this wrapper replaces the state observation
+by a rendered ``uint8`` frame ``(height, width, 3)`` and repeats each action
+``action_repeat`` times, summing the rewards (the benchmark convention of CURL and the
+paper). Frame stacking is left to SB3's ``VecFrameStack`` (channel-last), so SB3 still
+sees an image space.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+#: The paper's six tasks and the benchmark's action repeat for each.
+PAPER_TASKS: dict[str, int] = {
+    "cartpole-swingup": 8,
+    "reacher-easy": 4,
+    "reacher-hard": 4,
+    "walker-walk": 2,
+    "ball_in_cup-catch": 4,
+    "cheetah-run": 4,
+}
+
+
+def _check_positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+class DMCPixels(gym.Env):
+    """A dm-control suite task observed through a camera.
+
+    :param domain: dm-control domain, e.g. ``"cartpole"``.
+    :param task: task of that domain, e.g. ``"swingup"``.
+    :param height: frame height in pixels (default 100; the policy crops to 84).
+    :param width: frame width in pixels.
+    :param camera_id: MuJoCo camera index (0 is the suite's default view).
+    :param action_repeat: physics control steps per agent step; rewards are summed.
+    :param fast_render: turn off shadows and multi-sample anti-aliasing. Several times
+        faster on a CPU renderer, at a small change of the image; off by default so the
+        frames are dm-control's standard quality.
+    :param render_mode: only ``"rgb_array"`` (the observation itself) is supported.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        domain: str = "cartpole",
+        task: str = "swingup",
+        height: int = 100,
+        width: int = 100,
+        camera_id: int = 0,
+        action_repeat: int = 1,
+        fast_render: bool = False,
+        render_mode: str | None = "rgb_array",
+    ) -> None:
+        from dm_control import suite
+        from shimmy.dm_control_compatibility import DmControlCompatibilityV0
+
+        if (domain, task) not in suite.ALL_TASKS:
+            known = sorted(f"{d}-{t}" for d, t in suite.ALL_TASKS)
+            raise ValueError(f"unknown dm-control domain/task {domain!r}/{task!r}; allowed: {', '.join(known)}")
+        self.height = _check_positive_int("height", height)
+        self.width = _check_positive_int("width", width)
+        self.action_repeat = _check_positive_int("action_repeat", action_repeat)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.domain, self.task = domain, task
+
+        dm_env = suite.load(domain, task)
+        n_cameras = dm_env.physics.model.ncam
+        if isinstance(camera_id, bool) or not isinstance(camera_id, (int, np.integer)) or not -1 <= camera_id < n_cameras:
+            raise ValueError(f"camera_id must be an integer in [-1, {n_cameras - 1}] for {domain}-{task}, got {camera_id!r}")
+        self.camera_id = int(camera_id)
+        if fast_render:
+            dm_env.physics.model.light_castshadow[:] = 0
+            dm_env.physics.model.vis.quality.offsamples = 0
+        self._env = DmControlCompatibilityV0(
+            dm_env, render_mode="rgb_array", render_kwargs={"height": self.height, "width": self.width, "camera_id": self.camera_id}
+        )
+        self.physics = dm_env.physics
+        self.observation_space = spaces.Box(0, 255, (self.height, self.width, 3), dtype=np.uint8)
+        low, high = self._env.action_space.low, self._env.action_space.high
+        self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / (dm_env.control_timestep() * self.action_repeat))}
+        self._goal: np.ndarray | None = None
+        self._last_frame: np.ndarray | None = None
+
+    def _render_frame(self) -> np.ndarray:
+        self._last_frame = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
+        return self._last_frame
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            # shimmy reseeds the task's RandomState from this seed: same seed, same start.
+            self._env.reset(seed=int(seed))
+        else:
+            self._env.reset()
+        return self._render_frame(), {}
+
+    def step(self, action: np.ndarray):
+        action = np.asarray(action, dtype=np.float64)
+        total_reward = 0.0
+        terminated = truncated = False
+        info: dict[str, Any] = {}
+        for _ in range(self.action_repeat):
+            _, reward, terminated, truncated, info = self._env.step(action)
+            total_reward += float(reward)
+            if terminated or truncated:
+                break
+        return self._render_frame(), total_reward, bool(terminated), bool(truncated), dict(info)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        return self._last_frame if self._last_frame is not None else self._render_frame()
+
+    # ----------------------------------------------------------------------------------
+    # Goal images
+    # ----------------------------------------------------------------------------------
+    def _set_goal_state(self) -> bool:
+        """Put the physics in the task's goal configuration; False if the task has none."""
+        physics = self.physics
+        if self.domain == "cartpole":
+            physics.data.qpos[:] = 0.0  # cart centred, every pole upright
+        elif self.domain == "ball_in_cup":
+            physics.named.data.qpos[["cup_x", "cup_z"]] = 0.0
+            physics.named.data.qpos[["ball_x", "ball_z"]] = 0.0
+            physics.forward()
+            target = physics.named.data.site_xpos["target", ["x", "z"]]
+            ball = physics.named.data.xpos["ball", ["x", "z"]]
+            physics.named.data.qpos[["ball_x", "ball_z"]] = target - ball
+        else:
+            return False
+        physics.data.qvel[:] = 0.0
+        physics.forward()
+        return True
+
+    def goal_image(self) -> np.ndarray | None:
+        """The goal configuration rendered like an observation ``(H, W, 3)``, or None.
+
+        Cartpole (pole upright, cart centred) and ball_in_cup (ball in the cup) have a
+        static goal; other tasks return None and RoboKoop learns its goal latent instead.
+        The physics state is restored afterwards, so calling this never changes an episode.
+        """
+        if self._goal is None and self.domain in ("cartpole", "ball_in_cup"):
+            state = self.physics.get_state().copy()
+            with self.physics.reset_context():
+                self._set_goal_state()
+            self._goal = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
+            with self.physics.reset_context():
+                self.physics.set_state(state)
+        return None if self._goal is None else self._goal.copy()
+
+    def close(self) -> None:
+        self._env.close()
+
+
+def make_dmc(env_id: str, **kwargs: Any) -> DMCPixels:
+    """Build ``DMCPixels`` from a ``"domain-task"`` name, e.g. ``make_dmc("walker-walk")``.
+
+    The paper's tasks get the benchmark's action repeat unless ``action_repeat`` is given.
+    """
+    if not isinstance(env_id, str) or "-" not in env_id:
+        raise ValueError(f"env_id must look like 'domain-task' (e.g. 'cartpole-swingup'), got {env_id!r}")
+    domain, task = env_id.split("-", 1)
+    kwargs.setdefault("action_repeat", PAPER_TASKS.get(env_id, 1))
+    return DMCPixels(domain, task, **kwargs)

@@ -1,0 +1,108 @@
+"""A point mass with exactly linear dynamics, seen through a small rendered image.
+
+The quick learning check for a Koopman/LQR agent: the true dynamics are a discrete
+double integrator ``s_{t+1} = A s_t + B u_t`` with ``s = (x, y, vx, vy)``, so a latent
+linear model and an LQR controller are exactly right, and the optimal controller on the
+true state (``optimal_action``, from SciPy's discrete algebraic Riccati solution) is the
+reference a pixel agent is measured against.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import scipy.linalg
+from gymnasium import spaces
+
+
+class LinearPointMass(gym.Env):
+    """Drive a damped 2-D point mass to the origin from pixels.
+
+    Reward per step: ``exp(-(s^T Q s + u^T R u))`` in (0, 1], the exponential of the
+    negative LQR stage cost, so the return is positive (0..``max_steps``) and the LQR
+    controller that minimises the quadratic cost is the natural optimum.
+
+    :param image_size: side of the square ``uint8`` frame ``(size, size, 3)``.
+    :param max_steps: episode length (ends by truncation).
+    :param dt: integration step.
+    :param damping: velocity damping per step, in [0, 1).
+    :param observation: ``"pixels"`` or ``"state"`` (the true state, for MlpPolicy checks).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        image_size: int = 32,
+        max_steps: int = 50,
+        dt: float = 0.2,
+        damping: float = 0.1,
+        observation: str = "pixels",
+        render_mode: str | None = "rgb_array",
+    ) -> None:
+        if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or image_size < 8:
+            raise ValueError(f"image_size must be an integer >= 8, got {image_size!r}")
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps <= 0:
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        if not 0.0 < dt <= 1.0:
+            raise ValueError(f"dt must be in (0, 1], got {dt!r}")
+        if not 0.0 <= damping < 1.0:
+            raise ValueError(f"damping must be in [0, 1), got {damping!r}")
+        if observation not in ("pixels", "state"):
+            raise ValueError(f"observation must be 'pixels' or 'state', got {observation!r}")
+        self.image_size, self.max_steps, self.observation = int(image_size), int(max_steps), observation
+        self.render_mode = render_mode
+        eye = np.eye(2)
+        self.A = np.block([[eye, dt * eye], [np.zeros((2, 2)), (1.0 - damping) * eye]])
+        self.B = np.vstack([0.5 * dt**2 * eye, dt * eye])
+        self.Q = np.diag([1.0, 1.0, 0.1, 0.1])
+        self.R = 0.1 * np.eye(2)
+        P = scipy.linalg.solve_discrete_are(self.A, self.B, self.Q, self.R)
+        self.K = np.linalg.solve(self.R + self.B.T @ P @ self.B, self.B.T @ P @ self.A)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        if observation == "pixels":
+            self.observation_space = spaces.Box(0, 255, (self.image_size, self.image_size, 3), dtype=np.uint8)
+        else:
+            self.observation_space = spaces.Box(-np.inf, np.inf, (4,), dtype=np.float32)
+        grid = (np.arange(self.image_size) + 0.5) / self.image_size * 3.0 - 1.5  # the image spans [-1.5, 1.5]
+        self._gx, self._gy = np.meshgrid(grid, grid[::-1])
+        self.state = np.zeros(4)
+        self._t = 0
+
+    def optimal_action(self, state: np.ndarray | None = None) -> np.ndarray:
+        """The infinite-horizon LQR control ``-K s`` on the true state, clipped to the bounds."""
+        s = self.state if state is None else np.asarray(state, dtype=np.float64)
+        return np.clip(-self.K @ s, -1.0, 1.0).astype(np.float32)
+
+    def _render_state(self, state: np.ndarray) -> np.ndarray:
+        blob = np.exp(-((self._gx - state[0]) ** 2 + (self._gy - state[1]) ** 2) / (2 * 0.12**2))
+        target = np.exp(-(self._gx**2 + self._gy**2) / (2 * 0.06**2))
+        frame = np.stack([blob, 0.5 * target, 0.25 * target], axis=-1)
+        return (np.clip(frame, 0.0, 1.0) * 255).astype(np.uint8)
+
+    def _obs(self) -> np.ndarray:
+        if self.observation == "state":
+            return self.state.astype(np.float32)
+        return self._render_state(self.state)
+
+    def goal_image(self) -> np.ndarray:
+        """The goal (the mass at rest on the target) rendered like an observation."""
+        return self._render_state(np.zeros(4))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.state = np.concatenate([self.np_random.uniform(-1.0, 1.0, 2), np.zeros(2)])
+        self._t = 0
+        return self._obs(), {}
+
+    def step(self, action: np.ndarray):
+        u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        cost = float(self.state @ self.Q @ self.state + u @ self.R @ u)
+        self.state = self.A @ self.state + self.B @ u
+        self._t += 1
+        return self._obs(), float(np.exp(-cost)), False, self._t >= self.max_steps, {}
+
+    def render(self) -> np.ndarray | None:
+        return None if self.render_mode is None else self._render_state(self.state)

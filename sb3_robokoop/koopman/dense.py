@@ -1,0 +1,60 @@
+"""Dense real Koopman dynamics ``z' = A z + B u`` (the To-KPM model), for the paper's comparison.
+
+Same interface as :class:`~sb3_robokoop.koopman.spectral.SpectralKoopman`, so one
+parameter of the policy switches between them with everything else equal. Its rollout
+has no shortcut: tau matrix-vector products, O(tau n^2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch as th
+from torch import nn
+
+
+class DenseOperator:
+    """A dense matrix behind the same interface as ``BlockDiagonalOperator``."""
+
+    def __init__(self, matrix: th.Tensor) -> None:
+        self.matrix = matrix
+
+    def t_matmul(self, m: th.Tensor) -> th.Tensor:
+        return self.matrix.transpose(0, 1) @ m
+
+    def matmul(self, m: th.Tensor) -> th.Tensor:
+        return self.matrix @ m
+
+    def dense(self) -> th.Tensor:
+        return self.matrix
+
+
+class DenseKoopman(nn.Module):
+    """Learnable dense ``A`` (2n x 2n) and ``B`` (2n x m) acting on the real latent.
+
+    ``A`` starts as ``a_scale * I`` plus small noise (a stable, nearly-identity operator).
+    """
+
+    def __init__(self, n_modes: int, action_dim: int, a_scale: float = 0.95, noise: float = 0.01) -> None:
+        super().__init__()
+        dim = 2 * n_modes
+        self.n_modes, self.action_dim = n_modes, action_dim
+        self.A = nn.Parameter(a_scale * th.eye(dim) + noise * th.randn(dim, dim) / dim**0.5)
+        self.B = nn.Parameter(th.empty(dim, action_dim).uniform_(-1 / action_dim**0.5, 1 / action_dim**0.5))
+
+    def linear_system(self) -> tuple[DenseOperator, th.Tensor]:
+        return DenseOperator(self.A), self.B
+
+    def discrete_eigenvalues(self) -> np.ndarray:
+        with th.no_grad():
+            return np.linalg.eigvals(self.A.double().cpu().numpy())
+
+    def step(self, z: th.Tensor, u: th.Tensor) -> th.Tensor:
+        return z.float() @ self.A.transpose(0, 1) + u.float() @ self.B.transpose(0, 1)
+
+    def rollout(self, z0: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """(B, 2n), (B, tau, m) -> (B, tau, 2n), one step at a time."""
+        z, out = z0.float(), []
+        for k in range(actions.shape[1]):
+            z = self.step(z, actions[:, k])
+            out.append(z)
+        return th.stack(out, dim=1)
