@@ -7,7 +7,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from sb3_robokoop.envs import register_envs  # noqa: E402
-# from sb3_robokoop.robokoop import CnnPolicy, MlpPolicy, RoboKoop, RoboKoopPolicy  # noqa: E402
+from sb3_robokoop.robokoop import CnnPolicy, MlpPolicy, RoboKoop, RoboKoopPolicy  # noqa: E402
 
 register_envs()
 

@@ -1,0 +1,100 @@
+"""Encoders (pixels or states -> the real view of the complex Koopman latent) and the contrastive head.
+
+The CNN is CURL's: a 3x3 stride-2 convolution, then ``num_layers - 1`` 3x3 stride-1
+convolutions of ``num_filters`` channels with ReLU, a linear layer to ``features_dim``
+and a LayerNorm. ``features_dim = 2n``: its first half is read as the real parts and its
+second half as the imaginary parts of n complex Koopman modes.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from sb3_robokoop.augment import center_crop
+
+
+class KoopmanCnnEncoder(BaseFeaturesExtractor):
+    """CURL conv encoder for channel-first stacked frames ``(3 * frame_stack, H, W)``.
+
+    Takes images in [0, 1] (SB3's ``preprocess_obs``) at any size >= ``crop_size``; images
+    larger than the crop are centre-cropped, so ``predict`` accepts the env's frames as
+    they are while training feeds random crops.
+
+    :param features_dim: size of the real latent, 2 x the number of complex modes.
+    :param crop_size: side of the square crop the convolutions are built for.
+    :param frame_stack: number of stacked RGB frames the first layer expects.
+    :param channels_last: use the channels-last memory format (faster convolutions on CPU).
+    """
+
+    def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 256, num_layers: int = 4,
+                 num_filters: int = 32, crop_size: int = 84, frame_stack: int = 3, channels_last: bool = False) -> None:
+        super().__init__(observation_space, features_dim)
+        shape = observation_space.shape
+        if len(shape) != 3:
+            raise ValueError(f"CnnPolicy needs image observations (C, H, W), got shape {shape}")
+        channels, height, width = shape
+        if channels != 3 * frame_stack:
+            raise ValueError(
+                f"the encoder is built for frame_stack={frame_stack} RGB frames ({3 * frame_stack} channels), but observations "
+                f"have {channels} channels: wrap the env in VecFrameStack(env, {frame_stack}) or set frame_stack={channels // 3}"
+            )
+        if min(height, width) < crop_size:
+            raise ValueError(f"images of {height}x{width} are smaller than crop_size={crop_size}; allowed: crop_size <= "
+                             f"{min(height, width)}")
+        if features_dim % 2:
+            raise ValueError(f"features_dim must be even (real and imaginary halves), got {features_dim}")
+        self.crop_size, self.frame_stack, self.channels_last = crop_size, frame_stack, channels_last
+        layers: list[nn.Module] = [nn.Conv2d(channels, num_filters, 3, stride=2), nn.ReLU()]
+        for _ in range(num_layers - 1):
+            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
+        self.convs = nn.Sequential(*layers, nn.Flatten())
+        with th.no_grad():
+            n_flat = self.convs(th.zeros(1, channels, crop_size, crop_size)).shape[1]
+        self.head = nn.Sequential(nn.Linear(n_flat, features_dim), nn.LayerNorm(features_dim))
+        if channels_last:
+            self.convs.to(memory_format=th.channels_last)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        x = center_crop(observations, self.crop_size)
+        if self.channels_last:
+            x = x.contiguous(memory_format=th.channels_last)
+        return self.head(self.convs(x))
+
+
+class KoopmanMlpEncoder(BaseFeaturesExtractor):
+    """MLP encoder for state vectors: two ReLU layers, a linear layer to ``features_dim``, LayerNorm."""
+
+    def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 256, hidden_dim: int = 256) -> None:
+        super().__init__(observation_space, features_dim)
+        if len(observation_space.shape) != 1:
+            raise ValueError(f"MlpPolicy needs flat vector observations, got shape {observation_space.shape}")
+        if features_dim % 2:
+            raise ValueError(f"features_dim must be even (real and imaginary halves), got {features_dim}")
+        n_in = int(np.prod(observation_space.shape))
+        self.net = nn.Sequential(nn.Linear(n_in, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
+                                 nn.Linear(hidden_dim, features_dim), nn.LayerNorm(features_dim))
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return self.net(observations.float())
+
+
+class ContrastiveHead(nn.Module):
+    """Bilinear InfoNCE (CURL): ``logits_ij = q_i^T W k_j``, cross-entropy against the diagonal.
+
+    The paper's L_cst: each anchor's positive is the key encoding of another crop of the
+    same observation; the rest of the batch are its negatives.
+    """
+
+    def __init__(self, features_dim: int) -> None:
+        super().__init__()
+        self.W = nn.Parameter(th.rand(features_dim, features_dim))
+
+    def loss(self, queries: th.Tensor, keys: th.Tensor) -> th.Tensor:
+        logits = queries.float() @ self.W @ keys.float().detach().transpose(0, 1)
+        logits = logits - logits.max(dim=1, keepdim=True).values
+        return F.cross_entropy(logits, th.arange(logits.shape[0], device=logits.device))

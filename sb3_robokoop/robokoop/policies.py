@@ -1,0 +1,280 @@
+"""RoboKoop's policy: a ``SACPolicy`` whose actor mean is an LQR control in the Koopman latent.
+
+Modules, and which losses train them (CURL's routing, not SB3's shared-extractor one):
+
+- ``encoder`` (query; the features extractor of actor and critic): critic, contrastive
+  and prediction losses. The actor sees its output detached.
+- ``key_encoder``: EMA of ``encoder`` (``encoder_tau``); encodes contrastive positives,
+  next observations for the critic target and the prediction targets, and the goal image.
+- ``actor.dynamics`` (spectral or dense Koopman), ``actor.lqr`` (Q, R), ``actor.goal_latent``,
+  ``actor.log_std``: the actor loss; the dynamics also by the prediction loss through
+  ``koopman_optimizer`` (the paper's Koopman fit lr).
+- ``critic`` twin Q networks on ``(z, u)``: the critic loss; ``critic_target``: EMA (``tau``).
+- ``contrastive`` (the bilinear W): the contrastive loss.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac.policies import SACPolicy
+from torch import nn
+
+from sb3_robokoop.augment import multiplicative_noise, random_crop
+from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlpEncoder
+from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
+
+LOG_STD_BOUNDS = (-10.0, 2.0)
+DYNAMICS = ("spectral", "dense")
+CONTROLLERS = ("lqr", "mlp")
+
+
+class LQRActor(BasePolicy):
+    """Squashed Gaussian actor whose mean is the finite-horizon LQR control ``u = -K z + k``.
+
+    The gains come from the learned discrete dynamics (A, B), Q, R and the goal latent,
+    solved once per call and applied to the whole batch. ``controller="mlp"`` replaces the
+    LQR mean by a CURL-style MLP head (the contrastive-only ablation), everything else equal.
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, features_extractor: BaseFeaturesExtractor,
+                 goal_encoder: BaseFeaturesExtractor, dynamics: nn.Module, lqr: LQRCost, log_std_init: float = -1.0,
+                 controller: str = "lqr", hidden_dim: int = 1024, normalize_images: bool = True) -> None:
+        super().__init__(observation_space, action_space, features_extractor=features_extractor,
+                         normalize_images=normalize_images, squash_output=True)
+        action_dim = int(np.prod(action_space.shape))
+        features_dim = features_extractor.features_dim
+        self.goal_encoder, self.dynamics, self.lqr, self.controller = goal_encoder, dynamics, lqr, controller
+        self.log_std = nn.Parameter(th.full((action_dim,), float(log_std_init)))
+        self.goal_latent = nn.Parameter(th.zeros(features_dim))
+        self.register_buffer("goal_observation", th.zeros(observation_space.shape, dtype=th.float32))
+        self.register_buffer("has_goal_observation", th.tensor(False))
+        self.mlp_head = nn.Sequential(*create_mlp(features_dim, action_dim, [hidden_dim, hidden_dim])) if controller == "mlp" else None
+        self.action_dist = SquashedDiagGaussianDistribution(action_dim)
+        self.log_std_init = log_std_init
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(log_std_init=self.log_std_init, controller=self.controller)
+        return data
+
+    def set_goal_observation(self, observation: np.ndarray) -> None:
+        """Use the key encoding of ``observation`` (laid out like an env observation) as the LQR goal."""
+        self.goal_observation.copy_(th.as_tensor(observation, dtype=th.float32))
+        self.has_goal_observation.fill_(True)
+
+    def goal(self) -> th.Tensor:
+        """z_ref: the key encoder's encoding of the goal image if the env gave one, else the learnable latent."""
+        if bool(self.has_goal_observation):
+            with th.no_grad():
+                obs = preprocess_obs(self.goal_observation.unsqueeze(0), self.observation_space, self.normalize_images)
+                return self.goal_encoder(obs)[0].float()
+        return self.goal_latent
+
+    def closed_loop(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """``(A dense, B, K)`` of the current LQR, for diagnostics such as the spectral radius of A - B K."""
+        with th.no_grad():
+            a_op, b = self.dynamics.linear_system()
+            gain, _ = self.lqr.gains(a_op, b, self.goal())
+            return a_op.dense(), b, gain
+
+    def mean_from_features(self, features: th.Tensor) -> th.Tensor:
+        """The pre-tanh mean action for latents (B, 2n)."""
+        if self.mlp_head is not None:
+            return self.mlp_head(features.float())
+        with th.autocast(device_type=features.device.type, enabled=False):
+            a_op, b = self.dynamics.linear_system()
+            gain, offset = self.lqr.gains(a_op, b, self.goal())
+            return offset - features.float() @ gain.transpose(0, 1)
+
+    def _log_std(self) -> th.Tensor:
+        return self.log_std.clamp(*LOG_STD_BOUNDS)
+
+    def action_from_features(self, features: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        mean = self.mean_from_features(features)
+        return self.action_dist.actions_from_params(mean, self._log_std().expand_as(mean), deterministic=deterministic)
+
+    def action_log_prob_from_features(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        mean = self.mean_from_features(features)
+        return self.action_dist.log_prob_from_params(mean, self._log_std().expand_as(mean))
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self.action_from_features(self.extract_features(obs, self.features_extractor), deterministic)
+
+    def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        return self.action_log_prob_from_features(self.extract_features(obs, self.features_extractor))
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self(observation, deterministic)
+
+    def reset_noise(self, batch_size: int = 1) -> None:
+        """No state-dependent exploration: nothing to resample."""
+
+
+class RoboKoopCritic(ContinuousCritic):
+    """Twin Q networks on the real view of the latent and the action, callable on precomputed latents."""
+
+    def q_parameters(self) -> list[nn.Parameter]:
+        """Parameters of the Q networks only (not of the shared encoder)."""
+        return [p for q_net in self.q_networks for p in q_net.parameters()]
+
+    def q_values(self, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        qvalue_input = th.cat([features, actions.to(features.dtype)], dim=1)
+        return tuple(q_net(qvalue_input).float() for q_net in self.q_networks)
+
+
+class RoboKoopPolicy(SACPolicy):
+    """RoboKoop policy (see the module docstring for what trains what).
+
+    :param net_arch: hidden layers of the Q networks (default [1024, 1024]; paper: hidden 1024).
+    :param features_extractor_kwargs: encoder options, e.g. ``features_dim`` (2n, default 256 =
+        128 complex modes), ``crop_size`` (84), ``frame_stack`` (3), ``num_layers`` (4),
+        ``num_filters`` (32), ``channels_last``.
+    :param dynamics: ``"spectral"`` (RoboKoop) or ``"dense"`` (To-KPM-like dense A, B).
+    :param mu_init: ``"constant"`` or ``"learnable"`` real parts (spectral only).
+    :param omega_init: ``"increasing"`` or ``"random"`` frequencies (spectral only).
+    :param dt_init: initial zero-order-hold step (default 1/n).
+    :param lqr_horizon: T of the finite-horizon LQR (default 5).
+    :param q_init: initial diagonal of Q; :param r_init: initial diagonal of R.
+    :param log_std_init: initial log standard deviation of the exploration noise.
+    :param controller: ``"lqr"`` (RoboKoop) or ``"mlp"`` (contrastive-only ablation).
+    :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
+    :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
+        losses (default: the critic's).
+    :param augmentation_noise: multiplicative noise scale for state observations (MlpPolicy).
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        use_sde: bool = False,
+        log_std_init: float = -1.0,
+        use_expln: bool = False,
+        clip_mean: float = 2.0,
+        features_extractor_class: type[BaseFeaturesExtractor] = KoopmanCnnEncoder,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+        share_features_extractor: bool = True,
+        dynamics: str = "spectral",
+        mu_init: str = "constant",
+        omega_init: str = "increasing",
+        dt_init: float | None = None,
+        lqr_horizon: int = 5,
+        q_init: float = 1.0,
+        r_init: float = 1.0,
+        controller: str = "lqr",
+        koopman_lr: float = 1e-3,
+        encoder_lr: float | None = None,
+        augmentation_noise: float = 0.01,
+    ) -> None:
+        if use_sde:
+            raise ValueError("use_sde=True is not supported by RoboKoop: exploration noise is a learnable diagonal std")
+        if dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {DYNAMICS}, got {dynamics!r}")
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        if not share_features_extractor:
+            raise ValueError("RoboKoop shares one encoder between actor and critic (share_features_extractor must be True)")
+        if isinstance(observation_space, spaces.Box) and features_extractor_class is KoopmanCnnEncoder:
+            if observation_space.dtype != np.uint8 or len(observation_space.shape) != 3:
+                raise ValueError(f"CnnPolicy needs uint8 image observations, got {observation_space}; use MlpPolicy for vectors")
+        self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init,
+                                    lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
+                                    koopman_lr=koopman_lr, encoder_lr=encoder_lr, augmentation_noise=augmentation_noise)
+        super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
+                         activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
+                         features_extractor_kwargs=features_extractor_kwargs, normalize_images=normalize_images,
+                         optimizer_class=optimizer_class, optimizer_kwargs=optimizer_kwargs, n_critics=n_critics,
+                         share_features_extractor=True)
+
+    def _make_dynamics(self, n_modes: int, action_dim: int) -> nn.Module:
+        opts = self.koopman_options
+        if opts["dynamics"] == "dense":
+            return DenseKoopman(n_modes, action_dim)
+        return SpectralKoopman(n_modes, action_dim, mu_init=opts["mu_init"], omega_init=opts["omega_init"],
+                               dt_init=opts["dt_init"])
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        opts = self.koopman_options
+        action_dim = int(np.prod(self.action_space.shape))
+        self.encoder = self.make_features_extractor()
+        self.key_encoder = self.make_features_extractor()
+        self.key_encoder.load_state_dict(self.encoder.state_dict())
+        self.key_encoder.requires_grad_(False)
+        features_dim = self.encoder.features_dim
+        dynamics = self._make_dynamics(features_dim // 2, action_dim)
+        lqr = LQRCost(features_dim, action_dim, q_init=opts["q_init"], r_init=opts["r_init"], horizon=opts["lqr_horizon"])
+        self.actor = LQRActor(self.observation_space, self.action_space, self.encoder, self.key_encoder, dynamics, lqr,
+                              log_std_init=self.actor_kwargs["log_std_init"], controller=opts["controller"],
+                              hidden_dim=max(self.critic_kwargs["net_arch"] or [1024]),
+                              normalize_images=self.normalize_images).to(self.device)
+        critic_kwargs = dict(self.critic_kwargs, features_dim=features_dim, share_features_extractor=True)
+        self.critic = RoboKoopCritic(features_extractor=self.encoder, **critic_kwargs).to(self.device)
+        self.critic_target = RoboKoopCritic(features_extractor=self.key_encoder, **critic_kwargs).to(self.device)
+        for target_net, net in zip(self.critic_target.q_networks, self.critic.q_networks):
+            target_net.load_state_dict(net.state_dict())
+        self.critic_target.set_training_mode(False)
+        self.critic_target.requires_grad_(False)
+        self.contrastive = ContrastiveHead(features_dim).to(self.device)
+
+        lr = lr_schedule(1)
+        shared = ("features_extractor.", "goal_encoder.")
+        actor_params = [p for name, p in self.actor.named_parameters() if not name.startswith(shared)]
+        self.actor.optimizer = self.optimizer_class(actor_params, lr=lr, **self.optimizer_kwargs)
+        encoder_lr = opts["encoder_lr"] if opts["encoder_lr"] is not None else lr
+        self.critic.optimizer = self.optimizer_class(
+            [{"params": self.critic.q_parameters()},
+             {"params": list(self.encoder.parameters()) + list(self.contrastive.parameters()), "lr": encoder_lr}],
+            lr=lr, **self.optimizer_kwargs)
+        self.koopman_optimizer = self.optimizer_class(self.actor.dynamics.parameters(), lr=opts["koopman_lr"],
+                                                      **self.optimizer_kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(self.koopman_options)
+        return data
+
+    @property
+    def is_image_policy(self) -> bool:
+        return isinstance(self.encoder, KoopmanCnnEncoder)
+
+    def augment(self, observations: th.Tensor) -> th.Tensor:
+        """Training view of raw observations: a random crop of uint8 frames scaled to [0, 1], or noisy states."""
+        if self.is_image_policy:
+            return random_crop(observations, self.encoder.crop_size).float().div_(255.0)
+        return multiplicative_noise(observations.float(), self.koopman_options["augmentation_noise"])
+
+    def goal_observation_from_frame(self, frame: np.ndarray) -> np.ndarray | None:
+        """Lay a goal frame ``(H, W, 3)`` out like an observation (stacked, channel-first), or None if it cannot be."""
+        shape = self.observation_space.shape
+        if not self.is_image_policy or frame is None or frame.ndim != 3 or frame.shape[2] != 3:
+            return None
+        channels_first = np.transpose(frame, (2, 0, 1))
+        stacked = np.concatenate([channels_first] * (shape[0] // 3), axis=0)
+        return stacked if stacked.shape == shape else None
+
+
+class CnnPolicy(RoboKoopPolicy):
+    """RoboKoop policy for stacked pixel observations (CURL conv encoder)."""
+
+
+class MlpPolicy(RoboKoopPolicy):
+    """RoboKoop policy for state vectors (MLP encoder, multiplicative-noise augmentation)."""
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = KoopmanMlpEncoder, **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)

@@ -1,0 +1,355 @@
+"""RoboKoop: soft actor-critic with a contrastive spectral Koopman encoder and an LQR actor.
+
+One gradient step (``_gradient_step``), with every image encoded exactly once::
+
+    o_t --crop--> encoder (grad) -------------> z_t ---------> critic loss, L_cst anchor, L_pred start
+    o_t --crop'-> key encoder (no grad) ------> z+            (L_cst positive)
+    o_{t+1..t+H} --crop--> key encoder -------> z_{t+1..t+H}  (critic target at t+1, L_pred targets)
+
+    critic:  Q_i(z_t, u_t) vs r + gamma (1 - d) (min_i Q_targ,i(z_{t+1}, u') - alpha log pi(u'|z_{t+1}))
+    backward(critic + c_cst L_cst + c_pred L_pred)  -> Q nets, encoder, W, Koopman dynamics
+    actor:   u ~ tanh(N(-K z_t + k, sigma)), z_t detached;  loss = alpha log pi - min_i Q_i(z_t, u)
+             -> Koopman dynamics, Q, R, goal latent, sigma (the encoder gets no actor gradient)
+    alpha:   loss = -log alpha (log pi + target entropy)
+    targets: Q_targ <- tau-EMA of Q (critic tau 0.01); key encoder <- EMA of encoder (encoder tau 0.05)
+
+The next action u' is taken from the key encoding of o_{t+1} (CURL encodes o_{t+1} a
+second time with the online encoder for it); the actor step uses z_t from before the
+critic's update (CURL re-encodes). Both save an encoder pass; the README lists them.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.sac import SAC
+
+from sb3_robokoop.buffers import SequenceReplayBuffer
+from sb3_robokoop.callbacks import AuxiliaryLossCallback
+from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
+
+
+def _iter_callbacks(callback: BaseCallback):
+    yield callback
+    if isinstance(callback, CallbackList):
+        for child in callback.callbacks:
+            yield from _iter_callbacks(child)
+
+
+class RoboKoop(SAC):
+    """RoboKoop (SB3 interface of SAC; defaults from the paper's hyperparameter table).
+
+    :param policy: ``"CnnPolicy"`` (stacked pixels), ``"MlpPolicy"`` (state vectors) or a
+        ``RoboKoopPolicy`` subclass. Policy options (dynamics, eigenvalue initialisation,
+        LQR horizon, Q/R init, encoder size, crop) go in ``policy_kwargs``.
+    :param learning_rate: actor and critic learning rate (1e-3).
+    :param buffer_size: replay capacity (100 000).
+    :param learning_starts: random-action steps before training (1000).
+    :param batch_size: 128.
+    :param tau: critic target EMA (0.01).
+    :param gamma: discount (0.99).
+    :param ent_coef: ``"auto_0.1"``: learned temperature starting at 0.1.
+    :param encoder_tau: key-encoder EMA (0.05).
+    :param koopman_horizon: H, the number of predicted latent steps in L_pred (5).
+    :param koopman_coef: weight of L_pred, the paper's Koopman fit coefficient (0.1).
+    :param contrastive_coef: weight of L_cst (1.0).
+    :param auxiliary_losses: install the default ``AuxiliaryLossCallback`` in ``learn`` when
+        none is given (False trains plain SAC losses only).
+    :param alpha_lr: temperature learning rate (1e-4); :param alpha_beta: its Adam beta1 (0.5).
+    :param actor_update_freq: gradient steps per actor update (1).
+    :param bf16: run encoders and critics under bfloat16 autocast (the CPU profile).
+    :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"CnnPolicy": CnnPolicy, "MlpPolicy": MlpPolicy}
+    policy: RoboKoopPolicy
+
+    def __init__(
+        self,
+        policy: str | type[RoboKoopPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 100_000,
+        learning_starts: int = 1000,
+        batch_size: int = 128,
+        tau: float = 0.01,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = SequenceReplayBuffer,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        ent_coef: str | float = "auto_0.1",
+        target_update_interval: int = 1,
+        target_entropy: str | float = "auto",
+        encoder_tau: float = 0.05,
+        koopman_horizon: int = 5,
+        koopman_coef: float = 0.1,
+        contrastive_coef: float = 1.0,
+        auxiliary_losses: bool = True,
+        alpha_lr: float = 1e-4,
+        alpha_beta: float = 0.5,
+        actor_update_freq: int = 1,
+        bf16: bool = False,
+        diagnostics_interval: int = 100,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        self._check_positive_int("koopman_horizon", koopman_horizon)
+        self._check_positive_int("actor_update_freq", actor_update_freq)
+        self._check_positive_int("batch_size", batch_size)
+        for name, value in (("encoder_tau", encoder_tau), ("tau", tau)):
+            if not 0.0 < value <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+        for name, value in (("koopman_coef", koopman_coef), ("contrastive_coef", contrastive_coef)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.encoder_tau, self.koopman_horizon, self.koopman_coef = encoder_tau, koopman_horizon, koopman_coef
+        self.contrastive_coef, self.auxiliary_losses = contrastive_coef, auxiliary_losses
+        self.alpha_lr, self.alpha_beta, self.actor_update_freq = alpha_lr, alpha_beta, actor_update_freq
+        self.bf16, self.diagnostics_interval = bf16, diagnostics_interval
+        self.goal_source = "learned latent"
+        self.aux_callback: AuxiliaryLossCallback | None = None
+        super().__init__(
+            policy, env, learning_rate=learning_rate, buffer_size=buffer_size, learning_starts=learning_starts,
+            batch_size=batch_size, tau=tau, gamma=gamma, train_freq=train_freq, gradient_steps=gradient_steps,
+            replay_buffer_class=replay_buffer_class, replay_buffer_kwargs=replay_buffer_kwargs, ent_coef=ent_coef,
+            target_update_interval=target_update_interval, target_entropy=target_entropy,
+            stats_window_size=stats_window_size, tensorboard_log=tensorboard_log, policy_kwargs=policy_kwargs,
+            verbose=verbose, seed=seed, device=device, _init_setup_model=False,
+        )
+        if _init_setup_model:
+            self._setup_model()
+
+    @staticmethod
+    def _check_positive_int(name: str, value: Any) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+    # ------------------------------------------------------------------ set-up
+    def _check_spaces(self) -> None:
+        action_space = self.action_space
+        if not isinstance(action_space, spaces.Box):
+            raise ValueError(f"RoboKoop needs a continuous Box action space, got {action_space}")
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError(f"RoboKoop needs a bounded action space (finite low and high), got {action_space}")
+
+    def _setup_model(self) -> None:
+        if not (isinstance(self.policy_class, type) and issubclass(self.policy_class, RoboKoopPolicy)):
+            raise ValueError(
+                f"RoboKoop needs a RoboKoopPolicy, got {self.policy_class!r}; a model saved by another algorithm must be "
+                "loaded with that algorithm's class"
+            )
+        self._check_spaces()
+        if self.replay_buffer_class is None:
+            self.replay_buffer_class = SequenceReplayBuffer
+        if issubclass(self.replay_buffer_class, SequenceReplayBuffer):
+            kwargs = dict(self.replay_buffer_kwargs or {})
+            is_image = isinstance(self.observation_space, spaces.Box) and len(self.observation_space.shape) == 3
+            encoder_kwargs = (self.policy_kwargs or {}).get("features_extractor_kwargs") or {}
+            kwargs.setdefault("frame_stack", encoder_kwargs.get("frame_stack", 3) if is_image else 1)
+            self.replay_buffer_kwargs = kwargs
+        super()._setup_model()
+        if self.ent_coef_optimizer is not None:
+            self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.alpha_lr, betas=(self.alpha_beta, 0.999))
+        self._n_gradient_steps = getattr(self, "_n_gradient_steps", 0)
+        if self.env is not None:
+            self._set_goal_from_env()
+
+    def _set_goal_from_env(self) -> None:
+        """Encode the env's goal image as the LQR target when it offers one (``goal_image()``)."""
+        try:
+            frame = self.env.env_method("goal_image", indices=0)[0]
+        except AttributeError:
+            frame = None
+        observation = self.policy.goal_observation_from_frame(frame) if frame is not None else None
+        if observation is not None:
+            self.policy.actor.set_goal_observation(observation)
+            self.goal_source = "goal image"
+        elif not bool(self.policy.actor.has_goal_observation):
+            self.goal_source = "learned latent"
+        if self.verbose:
+            print(f"RoboKoop: LQR goal from the {self.goal_source}")
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "aux_callback"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        return [*state_dicts, "policy.koopman_optimizer"], tensors
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        """Install the default ``AuxiliaryLossCallback`` unless the caller passed one."""
+        callback = super()._init_callback(callback, progress_bar)
+        found = [cb for cb in _iter_callbacks(callback) if isinstance(cb, AuxiliaryLossCallback)]
+        if len(found) > 1:
+            raise ValueError("pass at most one AuxiliaryLossCallback to learn()")
+        if found:
+            self.aux_callback = found[0]
+        elif self.auxiliary_losses:
+            self.aux_callback = AuxiliaryLossCallback(self.contrastive_coef, self.koopman_coef)
+            self.aux_callback.init_callback(self)
+            callback = CallbackList([callback, self.aux_callback])
+            callback.init_callback(self)
+        else:
+            self.aux_callback = None
+        return callback
+
+    # ------------------------------------------------------------------ data checks
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
+        if not np.all(np.isfinite(reward)):
+            raise ValueError(f"the environment returned a non-finite reward {reward!r} at step {self.num_timesteps}")
+        if isinstance(new_obs, np.ndarray) and new_obs.dtype.kind == "f" and not np.all(np.isfinite(new_obs)):
+            raise ValueError(f"the environment returned an observation with NaN or inf at step {self.num_timesteps}")
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    # ------------------------------------------------------------------ training
+    def _autocast(self):
+        return th.autocast(device_type=self.device.type, dtype=th.bfloat16, enabled=self.bf16)
+
+    def _set_learning_rates(self) -> None:
+        """Schedule the actor and critic learning rates; the encoder group follows the critic unless encoder_lr is set."""
+        lr = self.lr_schedule(self._current_progress_remaining)
+        self.logger.record("train/learning_rate", lr)
+        encoder_lr = self.policy.koopman_options["encoder_lr"]
+        for group in self.actor.optimizer.param_groups:
+            group["lr"] = lr
+        q_group, encoder_group = self.critic.optimizer.param_groups
+        q_group["lr"] = lr
+        encoder_group["lr"] = lr if encoder_lr is None else encoder_lr
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        self.policy.set_training_mode(True)
+        self._set_learning_rates()
+        logs: dict[str, list[float]] = {}
+        for _ in range(gradient_steps):
+            for key, value in self._gradient_step(batch_size).items():
+                logs.setdefault(key, []).append(value)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            self.logger.record(key, float(np.mean(values)))
+        self._record_koopman_diagnostics()
+
+    def _encode(self, batch) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Encode each image of the batch once: z_t (grad), z+ and z_{t+1..t+H} (key encoder)."""
+        observations = batch.observations
+        batch_size, steps = observations.shape[:2]
+        query_input = self.policy.augment(observations[:, 0])
+        key_input = self.policy.augment(th.cat([observations[:, 0], observations[:, 1:].flatten(0, 1)]))
+        with self._autocast():
+            latents = self.policy.encoder(query_input)
+            with th.no_grad():
+                keys = self.policy.key_encoder(key_input).float()
+        return latents, keys[:batch_size], keys[batch_size:].view(batch_size, steps - 1, -1)
+
+    def _check_finite(self, name: str, value: th.Tensor) -> None:
+        if not th.isfinite(value).all():
+            raise FloatingPointError(
+                f"RoboKoop: {name} became non-finite ({value.item()}) at gradient step {self._n_gradient_steps} "
+                f"(timestep {self.num_timesteps}); the update was not applied and saved checkpoints are untouched"
+            )
+
+    def _entropy_coefficient(self) -> th.Tensor:
+        if self.ent_coef_optimizer is not None:
+            return th.exp(self.log_ent_coef.detach())
+        return self.ent_coef_tensor
+
+    def _critic_and_auxiliary_update(self, batch) -> tuple[th.Tensor, dict[str, float]]:
+        """Critic + auxiliary losses in one backward pass; returns the detached z_t for the actor."""
+        latents, positives, targets = self._encode(batch)
+        ent_coef = self._entropy_coefficient()
+        actor, critic = self.policy.actor, self.policy.critic
+        with th.no_grad():
+            next_latents = targets[:, 0]
+            next_actions, next_log_prob = actor.action_log_prob_from_features(next_latents)
+            with self._autocast():
+                next_q = th.cat(self.policy.critic_target.q_values(next_latents, next_actions), dim=1)
+            next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_log_prob.reshape(-1, 1)
+            target_q = batch.rewards + (1 - batch.dones) * self.gamma * next_q
+        with self._autocast():
+            current_q = critic.q_values(latents, batch.actions[:, 0])
+        critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
+        losses = {"train/critic_loss": critic_loss}
+        if self.aux_callback is not None:
+            aux = self.aux_callback.losses(self.policy, latents, positives, batch.actions, targets, batch.mask)
+            losses.update({f"train/{k}": v for k, v in aux.items()})
+        total = sum(losses.values())
+        for name, value in losses.items():
+            self._check_finite(name, value)
+        critic.optimizer.zero_grad()
+        self.policy.koopman_optimizer.zero_grad()
+        total.backward()
+        critic.optimizer.step()
+        if "train/prediction_loss" in losses:
+            self.policy.koopman_optimizer.step()
+        return latents.detach().float(), {k: v.item() for k, v in losses.items()}
+
+    def _actor_and_entropy_update(self, latents: th.Tensor) -> dict[str, float]:
+        """Actor loss on detached latents (trains Koopman, Q, R, goal, std), then the temperature."""
+        actor, critic = self.policy.actor, self.policy.critic
+        actions, log_prob = actor.action_log_prob_from_features(latents)
+        log_prob = log_prob.reshape(-1, 1)
+        with self._autocast():
+            q_pi = th.cat(critic.q_values(latents, actions), dim=1).min(dim=1, keepdim=True).values
+        actor_loss = (self._entropy_coefficient() * log_prob - q_pi).mean()
+        self._check_finite("actor_loss", actor_loss)
+        actor.optimizer.zero_grad()
+        actor_loss.backward()
+        actor.optimizer.step()
+        logs = {"train/actor_loss": actor_loss.item(), "train/ent_coef": self._entropy_coefficient().item()}
+        if self.ent_coef_optimizer is not None:
+            ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+            self._check_finite("ent_coef_loss", ent_coef_loss)
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.backward()
+            self.ent_coef_optimizer.step()
+            logs["train/ent_coef_loss"] = ent_coef_loss.item()
+        return logs
+
+    def _gradient_step(self, batch_size: int) -> dict[str, float]:
+        batch = self.replay_buffer.sample_sequences(batch_size, self.koopman_horizon, env=self._vec_normalize_env)
+        latents, logs = self._critic_and_auxiliary_update(batch)
+        if self._n_gradient_steps % self.actor_update_freq == 0:
+            logs.update(self._actor_and_entropy_update(latents))
+        if self._n_gradient_steps % self.target_update_interval == 0:
+            polyak_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
+            polyak_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)
+        self._n_gradient_steps += 1
+        return logs
+
+    def closed_loop_spectral_radius(self) -> float:
+        """Largest |eigenvalue| of A - B K for the current dynamics, costs and goal."""
+        a, b, gain = self.policy.actor.closed_loop()
+        return float(np.abs(np.linalg.eigvals((a - b @ gain).double().cpu().numpy())).max())
+
+    def _record_koopman_diagnostics(self) -> None:
+        dynamics = self.policy.actor.dynamics
+        if hasattr(dynamics, "mu"):
+            with th.no_grad():
+                mu = dynamics.mu
+                self.logger.record("koopman/dt", dynamics.dt.item())
+                self.logger.record("koopman/mu_min", mu.min().item())
+                self.logger.record("koopman/mu_max", mu.max().item())
+        lqr = self.policy.actor.lqr
+        self.logger.record("koopman/q_mean", lqr.q.mean().item())
+        self.logger.record("koopman/r_mean", lqr.r.mean().item())
+        if self._n_updates % self.diagnostics_interval < max(1, self.gradient_steps):
+            radius = self.closed_loop_spectral_radius()
+            if not np.isfinite(radius):
+                warnings.warn(f"closed-loop spectral radius is not finite at update {self._n_updates}")
+            self.logger.record("koopman/closed_loop_spectral_radius", radius)

@@ -1,0 +1,1 @@
+"""RL Zoo integration: adds ``robokoop`` to the zoo's algorithm table and hyperparameter samplers."""
