@@ -86,14 +86,24 @@ class LQRActor(BasePolicy):
             gain, _ = self.lqr.gains(a_op, b, self.goal())
             return a_op.dense(), b, gain
 
-    def mean_from_features(self, features: th.Tensor) -> th.Tensor:
-        """The pre-tanh mean action for latents (B, 2n)."""
+    def lqr_gains(self, goal: th.Tensor | None = None) -> tuple[th.Tensor, th.Tensor] | None:
+        """``(K_0, k_0)`` of the current dynamics, Q, R and goal (None for the MLP controller).
+
+        Solved once and shared by every latent of a batch. ``goal`` lets a gradient step
+        encode the goal image once for its critic target and its actor loss.
+        """
+        if self.mlp_head is not None:
+            return None
+        with th.autocast(device_type=self.log_std.device.type, enabled=False):
+            a_op, b = self.dynamics.linear_system()
+            return self.lqr.gains(a_op, b, self.goal() if goal is None else goal)
+
+    def mean_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
+        """The pre-tanh mean action for latents (B, 2n): ``-K_0 z + k_0``, or the MLP head."""
         if self.mlp_head is not None:
             return self.mlp_head(features.float())
-        with th.autocast(device_type=features.device.type, enabled=False):
-            a_op, b = self.dynamics.linear_system()
-            gain, offset = self.lqr.gains(a_op, b, self.goal())
-            return offset - features.float() @ gain.transpose(0, 1)
+        gain, offset = gains if gains is not None else self.lqr_gains()
+        return offset - features.float() @ gain.transpose(0, 1)
 
     def _log_std(self) -> th.Tensor:
         return self.log_std.clamp(*LOG_STD_BOUNDS)
@@ -102,8 +112,9 @@ class LQRActor(BasePolicy):
         mean = self.mean_from_features(features)
         return self.action_dist.actions_from_params(mean, self._log_std().expand_as(mean), deterministic=deterministic)
 
-    def action_log_prob_from_features(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        mean = self.mean_from_features(features)
+    def action_log_prob_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None
+                                      ) -> tuple[th.Tensor, th.Tensor]:
+        mean = self.mean_from_features(features, gains)
         return self.action_dist.log_prob_from_params(mean, self._log_std().expand_as(mean))
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:

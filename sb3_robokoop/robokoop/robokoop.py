@@ -23,6 +23,7 @@ from __future__ import annotations
 import warnings
 from typing import Any, ClassVar
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 import torch.nn.functional as F
@@ -122,6 +123,10 @@ class RoboKoop(SAC):
         self.contrastive_coef, self.auxiliary_losses = contrastive_coef, auxiliary_losses
         self.alpha_lr, self.alpha_beta, self.actor_update_freq = alpha_lr, alpha_beta, actor_update_freq
         self.bf16, self.diagnostics_interval = bf16, diagnostics_interval
+        if isinstance(env, str):
+            env = gym.make(env)
+        if env is not None:
+            self._check_action_space(env.action_space)
         self.goal_source = "learned latent"
         self.aux_callback: AuxiliaryLossCallback | None = None
         super().__init__(
@@ -141,8 +146,8 @@ class RoboKoop(SAC):
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
     # ------------------------------------------------------------------ set-up
-    def _check_spaces(self) -> None:
-        action_space = self.action_space
+    @staticmethod
+    def _check_action_space(action_space: spaces.Space) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"RoboKoop needs a continuous Box action space, got {action_space}")
         if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
@@ -154,7 +159,7 @@ class RoboKoop(SAC):
                 f"RoboKoop needs a RoboKoopPolicy, got {self.policy_class!r}; a model saved by another algorithm must be "
                 "loaded with that algorithm's class"
             )
-        self._check_spaces()
+        self._check_action_space(self.action_space)
         if self.replay_buffer_class is None:
             self.replay_buffer_class = SequenceReplayBuffer
         if issubclass(self.replay_buffer_class, SequenceReplayBuffer):
@@ -269,14 +274,17 @@ class RoboKoop(SAC):
             return th.exp(self.log_ent_coef.detach())
         return self.ent_coef_tensor
 
-    def _critic_and_auxiliary_update(self, batch) -> tuple[th.Tensor, dict[str, float]]:
-        """Critic + auxiliary losses in one backward pass; returns the detached z_t for the actor."""
+    def _critic_and_auxiliary_update(self, batch, goal=None) -> tuple[th.Tensor, dict[str, float]]:
+        """Critic + auxiliary losses in one backward pass; returns the detached z_t for the actor.
+
+        ``goal``: this step's goal latent (the goal image is encoded once per step).
+        """
         latents, positives, targets = self._encode(batch)
         ent_coef = self._entropy_coefficient()
         actor, critic = self.policy.actor, self.policy.critic
         with th.no_grad():
             next_latents = targets[:, 0]
-            next_actions, next_log_prob = actor.action_log_prob_from_features(next_latents)
+            next_actions, next_log_prob = actor.action_log_prob_from_features(next_latents, actor.lqr_gains(goal))
             with self._autocast():
                 next_q = th.cat(self.policy.critic_target.q_values(next_latents, next_actions), dim=1)
             next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_log_prob.reshape(-1, 1)
@@ -299,10 +307,10 @@ class RoboKoop(SAC):
             self.policy.koopman_optimizer.step()
         return latents.detach().float(), {k: v.item() for k, v in losses.items()}
 
-    def _actor_and_entropy_update(self, latents: th.Tensor) -> dict[str, float]:
+    def _actor_and_entropy_update(self, latents: th.Tensor, goal=None) -> dict[str, float]:
         """Actor loss on detached latents (trains Koopman, Q, R, goal, std), then the temperature."""
         actor, critic = self.policy.actor, self.policy.critic
-        actions, log_prob = actor.action_log_prob_from_features(latents)
+        actions, log_prob = actor.action_log_prob_from_features(latents, actor.lqr_gains(goal))
         log_prob = log_prob.reshape(-1, 1)
         with self._autocast():
             q_pi = th.cat(critic.q_values(latents, actions), dim=1).min(dim=1, keepdim=True).values
@@ -323,9 +331,10 @@ class RoboKoop(SAC):
 
     def _gradient_step(self, batch_size: int) -> dict[str, float]:
         batch = self.replay_buffer.sample_sequences(batch_size, self.koopman_horizon, env=self._vec_normalize_env)
-        latents, logs = self._critic_and_auxiliary_update(batch)
+        goal = self.policy.actor.goal()
+        latents, logs = self._critic_and_auxiliary_update(batch, goal)
         if self._n_gradient_steps % self.actor_update_freq == 0:
-            logs.update(self._actor_and_entropy_update(latents))
+            logs.update(self._actor_and_entropy_update(latents, goal))
         if self._n_gradient_steps % self.target_update_interval == 0:
             polyak_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
             polyak_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)

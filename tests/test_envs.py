@@ -1,0 +1,175 @@
+"""Pixel environments, goal images, the linear env's LQR reference, and the perturbations."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+import sb3_robokoop  # noqa: F401  (registers the ids)
+from sb3_robokoop.envs import PAPER_TASKS, CameraJerk, DMCPixels, ExternalForce, GaussianPixelNoise, LinearPointMass, Rain
+from sb3_robokoop.envs.perturbations import structural_similarity
+
+SMALL = {"height": 48, "width": 48}
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_TASKS))
+def test_registered_ids_reset_and_step(name):
+    env = gym.make(f"RoboKoop/{name}-v0", **SMALL)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (48, 48, 3) and obs.dtype == np.uint8 and env.observation_space.contains(obs)
+    obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+    assert obs.shape == (48, 48, 3) and np.isfinite(reward) and not terminated and not truncated
+    assert env.unwrapped.action_repeat == PAPER_TASKS[name]
+    env.close()
+
+
+def test_default_frame_size_is_100():
+    env = gym.make("RoboKoop/cartpole-swingup-v0")
+    assert env.observation_space.shape == (100, 100, 3)
+
+
+def test_action_repeat_sums_physics_rewards():
+    repeated = DMCPixels("cartpole", "swingup", action_repeat=4, **SMALL)
+    single = DMCPixels("cartpole", "swingup", action_repeat=1, **SMALL)
+    repeated.reset(seed=3)
+    single.reset(seed=3)
+    action = np.array([0.7], dtype=np.float32)
+    _, total, *_ = repeated.step(action)
+    expected = sum(single.step(action)[1] for _ in range(4))
+    assert total == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    np.testing.assert_array_equal(repeated.physics.data.qpos, single.physics.data.qpos)
+
+
+def test_episode_truncates_at_1000_physics_steps():
+    env = DMCPixels("cartpole", "swingup", action_repeat=8, height=16, width=16)
+    env.reset(seed=0)
+    for step in range(1, 200):
+        _, _, terminated, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
+        if truncated:
+            break
+    assert truncated and not terminated and step == 125
+
+
+def test_seeding_is_reproducible():
+    def frames(seed):
+        env = DMCPixels("reacher", "easy", **SMALL)
+        out = [env.reset(seed=seed)[0]]
+        out += [env.step(np.full(2, 0.3, dtype=np.float32))[0] for _ in range(3)]
+        return np.stack(out)
+
+    np.testing.assert_array_equal(frames(1), frames(1))
+    assert not np.array_equal(frames(1), frames(2))
+
+
+@pytest.mark.parametrize("domain,task", [("cartpole", "swingup"), ("ball_in_cup", "catch")])
+def test_goal_image_is_a_render_of_the_goal_state(domain, task):
+    env = DMCPixels(domain, task, **SMALL)
+    start, _ = env.reset(seed=0)
+    state = env.physics.get_state().copy()
+    goal = env.goal_image()
+    np.testing.assert_array_equal(env.physics.get_state(), state)  # the episode is untouched
+    with env.physics.reset_context():
+        env._set_goal_state()
+    np.testing.assert_array_equal(goal, env.physics.render(48, 48, camera_id=0))
+    if domain == "ball_in_cup":
+        assert env.physics.in_target()
+    else:
+        assert env.physics.pole_angle_cosine()[0] == pytest.approx(1.0)
+    assert (goal != start).any(axis=-1).sum() > 20  # differs from a random start
+
+
+def test_goal_image_reachable_through_wrappers():
+    env = GaussianPixelNoise(gym.make("RoboKoop/cartpole-swingup-v0", **SMALL), std=0.1)
+    assert env.get_wrapper_attr("goal_image")().shape == (48, 48, 3)
+    assert DMCPixels("walker", "walk", **SMALL).goal_image() is None
+
+
+def test_fast_render_changes_little():
+    slow, fast = DMCPixels("cartpole", "swingup", **SMALL), DMCPixels("cartpole", "swingup", fast_render=True, **SMALL)
+    a, b = slow.reset(seed=0)[0], fast.reset(seed=0)[0]
+    assert structural_similarity(a, b) > 0.7
+
+
+@pytest.mark.parametrize("env_fn", [lambda: DMCPixels("cartpole", "swingup", **SMALL), lambda: LinearPointMass()])
+def test_sb3_check_env(env_fn):
+    check_env(env_fn(), warn=True)
+
+
+def test_linear_env_lqr_beats_random_by_far():
+    env = LinearPointMass()
+
+    def episode_return(policy, seed):
+        env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            _, r, term, trunc, _ = env.step(policy())
+            total, done = total + r, term or trunc
+        return total
+
+    rng = np.random.default_rng(0)
+    lqr = np.mean([episode_return(env.optimal_action, s) for s in range(10)])
+    rand = np.mean([episode_return(lambda: rng.uniform(-1, 1, 2), s) for s in range(10)])
+    assert lqr > 2.0 * rand and lqr > 0.6 * env.max_steps
+
+
+def test_gaussian_noise_has_the_documented_std():
+    env = GaussianPixelNoise(LinearPointMass(image_size=64), std=0.05)
+    clean = np.full((64, 64, 3), 128, dtype=np.uint8)
+    env.reset(seed=0)
+    diff = env.observation(clean).astype(float) - 128
+    assert diff.mean() == pytest.approx(0.0, abs=0.5)
+    assert diff.std() == pytest.approx(0.05 * 255, rel=0.05)
+
+
+def test_rain_density_orders_the_changed_pixels():
+    frame = np.zeros((100, 100, 3), dtype=np.uint8)
+    fractions = []
+    for level in ("low", "medium", "high"):
+        env = Rain(DMCPixels("cartpole", "swingup", height=100, width=100), density=level)
+        env.reset(seed=0)
+        fractions.append((env.observation(frame).max(axis=-1) > 0).mean())
+    assert fractions[0] < fractions[1] < fractions[2]
+    # each streak start covers at most `length` pixels
+    assert fractions[0] <= Rain.LEVELS["low"] * 8 + 0.01
+
+
+def test_camera_jerk_ssim_bands():
+    env = DMCPixels("cartpole", "swingup")
+    frames = [env.reset(seed=0)[0]] + [env.step(env.action_space.sample())[0] for _ in range(8)]
+    bands = {"low": (0.8, 1.0), "medium": (0.4, 0.5), "high": (0.0, 0.3)}
+    for level, (lo, hi) in bands.items():
+        jerk = CameraJerk(env, level)
+        jerk.reset(seed=1)
+        mean_ssim = np.mean([structural_similarity(f, jerk.observation(f)) for f in frames for _ in range(3)])
+        assert lo < mean_ssim < hi, (level, mean_ssim)
+
+
+def test_external_force_replaces_actions_with_probability_p():
+    env = ExternalForce(LinearPointMass(), p=0.25)
+    env.reset(seed=0)
+    zero = np.zeros(2, dtype=np.float32)
+    replaced = [not np.array_equal(env.action(zero), zero) for _ in range(4000)]
+    assert np.mean(replaced) == pytest.approx(0.25, abs=0.03)
+    assert ExternalForce(LinearPointMass(), p=0.0).action(zero) is zero
+
+
+@pytest.mark.parametrize(
+    "build,match",
+    [
+        (lambda: DMCPixels("cartpole", "flip"), "domain/task"),
+        (lambda: DMCPixels("nodomain", "run"), "domain/task"),
+        (lambda: DMCPixels(height=0), "height"),
+        (lambda: DMCPixels(width=-3), "width"),
+        (lambda: DMCPixels(action_repeat=0), "action_repeat"),
+        (lambda: DMCPixels(camera_id=7), "camera_id"),
+        (lambda: GaussianPixelNoise(LinearPointMass(), std=2.0), "std"),
+        (lambda: Rain(LinearPointMass(), density=0.9), "density"),
+        (lambda: Rain(LinearPointMass(), density="storm"), "density"),
+        (lambda: CameraJerk(LinearPointMass(), level="extreme"), "level"),
+        (lambda: ExternalForce(LinearPointMass(), p=1.5), "p must"),
+        (lambda: LinearPointMass(image_size=2), "image_size"),
+    ],
+)
+def test_bad_input_raises_value_error_naming_the_parameter(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()

@@ -1,0 +1,243 @@
+"""RoboKoop as an SB3 algorithm: training, save/load, gradient routing, bad input."""
+
+import subprocess
+import sys
+import textwrap
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecFrameStack
+
+from sb3_robokoop import RoboKoop
+from sb3_robokoop.callbacks import AuxiliaryLossCallback
+from sb3_robokoop.envs import LinearPointMass
+from tests.helpers import SMALL_POLICY, pixel_env, small_model
+
+
+def test_learn_logs_every_loss_and_koopman_diagnostic():
+    model = small_model()
+    model.learn(120)
+    logged = model.logger.name_to_value
+    for key in ("train/critic_loss", "train/actor_loss", "train/contrastive_loss", "train/prediction_loss",
+                "train/ent_coef", "koopman/dt", "koopman/mu_min", "koopman/mu_max"):
+        assert key in logged, key
+    assert model.goal_source == "goal image"
+    assert isinstance(model.aux_callback, AuxiliaryLossCallback)
+
+
+def test_defaults_are_the_papers():
+    model = RoboKoop("CnnPolicy", pixel_env(), buffer_size=10, policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28)),
+                     device="cpu")
+    assert (model.learning_rate, model.batch_size, model.gamma, model.tau, model.encoder_tau) == (1e-3, 128, 0.99, 0.01, 0.05)
+    assert (model.learning_starts, model.koopman_horizon, model.koopman_coef, model.alpha_lr) == (1000, 5, 0.1, 1e-4)
+    assert model.ent_coef_optimizer.param_groups[0]["betas"][0] == 0.5
+    assert model.log_ent_coef.exp().item() == pytest.approx(0.1)
+    policy = model.policy
+    assert policy.encoder.features_dim == 256 and policy.actor.dynamics.n_modes == 128
+    assert policy.net_arch == [1024, 1024] and policy.actor.lqr.horizon == 5
+    assert len(policy.encoder.convs) == 9  # 4 convolutions + ReLUs + flatten
+    assert RoboKoop("CnnPolicy", pixel_env(), buffer_size=10, device="cpu",
+                    policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28))).buffer_size == 10
+
+
+def test_actor_loss_leaves_the_encoder_without_gradient():
+    model = small_model()
+    model.learn(60)
+    batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
+    latents, _ = model._critic_and_auxiliary_update(batch)
+    model.policy.zero_grad(set_to_none=True)
+    model._actor_and_entropy_update(latents)
+    conv_grads = [p.grad for p in model.policy.encoder.parameters()]
+    assert all(g is None or float(g.abs().max()) == 0.0 for g in conv_grads)
+    actor = model.policy.actor
+    assert actor.dynamics.omega.grad is not None and float(actor.dynamics.omega.grad.abs().max()) > 0
+    assert float(actor.lqr.log_q.grad.abs().max()) > 0 and float(actor.lqr.log_r.grad.abs().max()) > 0
+
+
+def test_critic_and_auxiliary_losses_train_the_encoder():
+    model = small_model()
+    model.learn(60)
+    before = [p.detach().clone() for p in model.policy.encoder.parameters()]
+    model._critic_and_auxiliary_update(model.replay_buffer.sample_sequences(16, model.koopman_horizon))
+    assert any(not th.equal(a, b) for a, b in zip(before, model.policy.encoder.parameters()))
+
+
+def test_each_image_is_encoded_once_per_gradient_step():
+    model = small_model()
+    model.learn(60)
+    counts = {"query": 0, "key": 0}
+    hooks = [model.policy.encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("query", counts["query"] + len(o))),
+             model.policy.key_encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("key", counts["key"] + len(o)))]
+    model._gradient_step(16)
+    for h in hooks:
+        h.remove()
+    horizon = model.koopman_horizon
+    # query: o_t once; key: one positive crop of o_t, o_{t+1..t+H}, and the goal image.
+    assert counts == {"query": 16, "key": 16 * (1 + horizon) + 1}
+
+
+def test_auxiliary_losses_can_be_configured_or_switched_off():
+    model = small_model()
+    model.learn(80, callback=AuxiliaryLossCallback(contrastive_coef=0.0, prediction_coef=0.5))
+    assert "train/contrastive_loss" not in model.logger.name_to_value
+    assert model.aux_callback.prediction_coef == 0.5
+    plain = small_model(auxiliary_losses=False)
+    plain.learn(80)
+    assert plain.aux_callback is None and "train/prediction_loss" not in plain.logger.name_to_value
+
+
+@pytest.mark.parametrize("kwargs", [dict(dynamics="dense"), dict(controller="mlp"), dict(mu_init="learnable", omega_init="random")])
+def test_variants_train(kwargs):
+    model = small_model(policy_kwargs={**SMALL_POLICY, **kwargs})
+    model.learn(70)
+    assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
+
+
+def test_mlp_policy_on_states():
+    env = make_vec_env(LinearPointMass, n_envs=1, seed=0, env_kwargs=dict(observation="state"))
+    model = RoboKoop("MlpPolicy", env, learning_starts=30, batch_size=16, buffer_size=500, device="cpu",
+                     policy_kwargs=dict(features_extractor_kwargs=dict(features_dim=16), net_arch=[32, 32]))
+    model.learn(60)
+    assert model.goal_source == "learned latent"
+    assert model.predict(env.reset(), deterministic=True)[0].shape == (1, 2)
+
+
+LOAD_SCRIPT = textwrap.dedent(
+    """
+    import sys, numpy as np
+    from sb3_robokoop import RoboKoop
+    model = RoboKoop.load(sys.argv[1], device="cpu")
+    obs = np.load(sys.argv[2])
+    np.save(sys.argv[3], model.predict(obs, deterministic=True)[0])
+    model.load_replay_buffer(sys.argv[4])
+    print(model.replay_buffer.size())
+    """
+)
+
+
+def test_save_load_in_a_new_process_gives_identical_actions(tmp_path):
+    model = small_model()
+    model.learn(80)
+    with th.no_grad():  # randomise every parameter so nothing matches by accident
+        for p in model.policy.parameters():
+            p.add_(0.05 * th.randn_like(p))
+    env = model.get_env()
+    obs = np.stack([env.reset()[0]] + [env.step(np.zeros((1, 2)))[0][0] for _ in range(5)])
+    expected = model.predict(obs, deterministic=True)[0]
+    model.save(tmp_path / "model.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    np.save(tmp_path / "obs.npy", obs)
+    script = tmp_path / "load.py"
+    script.write_text(LOAD_SCRIPT)
+    out = subprocess.run([sys.executable, str(script), str(tmp_path / "model.zip"), str(tmp_path / "obs.npy"),
+                          str(tmp_path / "actions.npy"), str(tmp_path / "buffer.pkl")], capture_output=True, text=True, check=True)
+    np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
+    assert int(out.stdout.strip().splitlines()[-1]) == model.replay_buffer.size()
+
+
+def test_load_continues_training_with_an_env(tmp_path):
+    model = small_model()
+    model.learn(60)
+    model.save(tmp_path / "m.zip")
+    loaded = RoboKoop.load(tmp_path / "m.zip", env=pixel_env(1), device="cpu")
+    assert loaded.goal_source == "goal image"
+    loaded.learning_starts = 0
+    loaded.load_replay_buffer  # noqa: B018
+    loaded.learn(30, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 90
+
+
+# ----------------------------------------------------------------------------- bad input
+class _Discrete(gym.Env):
+    observation_space = gym.spaces.Box(0, 255, (32, 32, 3), np.uint8)
+    action_space = gym.spaces.Discrete(3)
+
+
+def test_discrete_actions_are_refused():
+    with pytest.raises(ValueError, match="continuous Box action space"):
+        RoboKoop("CnnPolicy", make_vec_env(_Discrete, n_envs=1), device="cpu")
+
+
+def test_unbounded_actions_are_refused():
+    class Unbounded(_Discrete):
+        action_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+
+    with pytest.raises(ValueError, match="bounded action space"):
+        RoboKoop("CnnPolicy", make_vec_env(Unbounded, n_envs=1), device="cpu")
+
+
+def test_cnn_policy_needs_images():
+    env = make_vec_env(LinearPointMass, n_envs=1, env_kwargs=dict(observation="state"))
+    with pytest.raises(ValueError, match="CnnPolicy needs"):
+        RoboKoop("CnnPolicy", env, device="cpu")
+
+
+def test_image_smaller_than_crop_is_refused():
+    with pytest.raises(ValueError, match="smaller than crop_size=84"):
+        RoboKoop("CnnPolicy", pixel_env(), buffer_size=10, device="cpu")
+
+
+def test_wrong_frame_stack_is_refused():
+    env = VecFrameStack(make_vec_env("RoboKoop/LinearPointMass-v0", n_envs=1), 2)
+    with pytest.raises(ValueError, match="frame_stack=3"):
+        RoboKoop("CnnPolicy", env, buffer_size=10, device="cpu",
+                 policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28, frame_stack=3)))
+
+
+def test_non_finite_rewards_are_refused():
+    class NanReward(LinearPointMass):
+        def step(self, action):
+            obs, _, term, trunc, info = super().step(action)
+            return obs, float("nan"), term, trunc, info
+
+    env = VecFrameStack(make_vec_env(NanReward, n_envs=1), 3)
+    with pytest.raises(ValueError, match="non-finite reward"):
+        small_model(env).learn(10)
+
+
+def test_non_finite_observations_are_refused():
+    class NanState(LinearPointMass):
+        def _obs(self):
+            return np.full(4, np.nan, dtype=np.float32)
+
+    env = make_vec_env(NanState, n_envs=1, env_kwargs=dict(observation="state"))
+    model = RoboKoop("MlpPolicy", env, buffer_size=100, device="cpu", policy_kwargs=dict(net_arch=[8]))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        model.learn(5)
+
+
+def test_loading_into_other_spaces_is_refused(tmp_path):
+    small_model().save(tmp_path / "m.zip")
+    other = VecFrameStack(make_vec_env("RoboKoop/LinearPointMass-v0", n_envs=1, env_kwargs=dict(image_size=40)), 3)
+    with pytest.raises(ValueError, match="spaces do not match"):
+        RoboKoop.load(tmp_path / "m.zip", env=other, device="cpu")
+
+
+def test_truncated_zip_is_refused(tmp_path):
+    small_model().save(tmp_path / "m.zip")
+    data = (tmp_path / "m.zip").read_bytes()
+    (tmp_path / "cut.zip").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="zip"):
+        RoboKoop.load(tmp_path / "cut.zip", device="cpu")
+
+
+def test_foreign_zip_is_refused(tmp_path):
+    env = make_vec_env(LinearPointMass, n_envs=1, env_kwargs=dict(observation="state"))
+    SAC("MlpPolicy", env, buffer_size=10, policy_kwargs=dict(net_arch=[8]), device="cpu").save(tmp_path / "sac.zip")
+    with pytest.raises(ValueError, match="another algorithm"):
+        RoboKoop.load(tmp_path / "sac.zip", device="cpu")
+
+
+def test_bad_hyperparameters_name_themselves():
+    for kwargs, match in [(dict(koopman_horizon=0), "koopman_horizon"), (dict(encoder_tau=2.0), "encoder_tau"),
+                          (dict(koopman_coef=-1.0), "koopman_coef"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "dynamics": "sparse"}), "dynamics"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "lqr_horizon": 0}), "lqr_horizon")]:
+        with pytest.raises(ValueError, match=match):
+            small_model(**kwargs)
+    with pytest.raises(ValueError, match="prediction_coef"):
+        AuxiliaryLossCallback(prediction_coef=-0.1)
