@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV ?= .venv
 TORCH ?= torch==2.13.0
 ENV_ID ?= RoboKoop/cartpole-swingup-v0
-TRAIN_ARGS ?= -params n_timesteps:12500
+TRAIN_ARGS ?= --eval-freq 1250 --eval-episodes 5 --save-freq 2500
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
@@ -32,7 +32,7 @@ system-libs:
 
 # Train RoboKoop on the default task through the RL Zoo (CPU profile), with a progress bar; the model is saved under logs/.
 train: setup
-	$(PY) zoo_scripts/train.py --algo robokoop --env $(ENV_ID) -conf hyperparams/robokoop.yml --progress $(TRAIN_ARGS)
+	$(PY) zoo_scripts/train.py --algo robokoop --env $(ENV_ID) -conf hyperparams/robokoop_cpu.yml --progress $(TRAIN_ARGS)
 
 lint: setup
 	$(VENV)/bin/ruff check sb3_robokoop tests zoo_scripts custom_envs.py

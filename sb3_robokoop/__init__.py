@@ -6,8 +6,8 @@ import os
 # This must run before anything imports mujoco.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from sb3_robokoop.envs import register_envs  # noqa: E402
-from sb3_robokoop.robokoop import CnnPolicy, MlpPolicy, RoboKoop, RoboKoopPolicy  # noqa: E402
+from sb3_robokoop.envs import register_envs
+from sb3_robokoop.robokoop import CnnPolicy, MlpPolicy, RoboKoop, RoboKoopPolicy
 
 register_envs()
 

@@ -43,7 +43,7 @@ def test_action_repeat_sums_physics_rewards():
 def test_episode_truncates_at_1000_physics_steps():
     env = DMCPixels("cartpole", "swingup", action_repeat=8, height=16, width=16)
     env.reset(seed=0)
-    for step in range(1, 200):
+    for step in range(1, 200):  # noqa: B007  (read after the loop)
         _, _, terminated, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
         if truncated:
             break

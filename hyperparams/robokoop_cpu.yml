@@ -1,0 +1,47 @@
+# RoboKoop CPU profile: the paper's method and hyperparameters, sized for a laptop CPU.
+# Changes from hyperparams/robokoop.yml: 72 px frames cropped to 64, batch 64, bf16 autocast
+# and channels_last convolutions. n_timesteps counts agent steps (see robokoop.yml).
+
+default: &cpu
+  policy: 'CnnPolicy'
+  frame_stack: 3
+  env_kwargs: {height: 72, width: 72}
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 64
+  learning_rate: !!float 1e-3
+  gamma: 0.99
+  tau: 0.01
+  encoder_tau: 0.05
+  ent_coef: 'auto_0.1'
+  alpha_lr: !!float 1e-4
+  alpha_beta: 0.5
+  koopman_horizon: 5
+  koopman_coef: 0.1
+  bf16: true
+  policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=256, crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True), lqr_horizon=5)"
+
+RoboKoop/cartpole-swingup-v0:
+  <<: *cpu
+  # 100k env steps (action repeat 8)
+  n_timesteps: 12500
+
+RoboKoop/reacher-easy-v0:
+  <<: *cpu
+  n_timesteps: 25000
+
+RoboKoop/reacher-hard-v0:
+  <<: *cpu
+  n_timesteps: 25000
+
+RoboKoop/walker-walk-v0:
+  <<: *cpu
+  n_timesteps: 50000
+
+RoboKoop/ball_in_cup-catch-v0:
+  <<: *cpu
+  n_timesteps: 25000
+
+RoboKoop/cheetah-run-v0:
+  <<: *cpu
+  n_timesteps: 25000

@@ -1,0 +1,130 @@
+"""The RL Zoo through its real command line: train, enjoy, optimize, load, eval-env settings."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV_ID = "RoboKoop/cartpole-swingup-v0"
+TINY_YAML = """
+RoboKoop/cartpole-swingup-v0:
+  policy: 'CnnPolicy'
+  n_timesteps: 200
+  frame_stack: 3
+  env_kwargs: {height: 40, width: 40, fast_render: true}
+  buffer_size: 1000
+  learning_starts: 100
+  batch_size: 16
+  policy_kwargs: "dict(net_arch=[64, 64], features_extractor_kwargs=dict(features_dim=32, crop_size=36, num_filters=8))"
+"""
+
+
+def _zoo(*args, cwd):
+    rl_zoo3 = Path(sys.executable).with_name("rl_zoo3")
+    out = subprocess.run([str(rl_zoo3), *args], cwd=cwd, capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out.stdout + out.stderr
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    work = tmp_path_factory.mktemp("zoo")
+    (work / "tiny.yml").write_text(TINY_YAML)
+    _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "--eval-freq", "100", "--eval-episodes", "1",
+         "--save-replay-buffer", "--seed", "0", cwd=work)
+    run = work / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    return work, run
+
+
+def test_train_saves_final_best_and_buffer(trained):
+    _, run = trained
+    for name in ("RoboKoop-cartpole-swingup-v0.zip", "best_model.zip", "replay_buffer.pkl"):
+        assert (run / name).is_file(), name
+
+
+def test_enjoy_runs_on_the_saved_model(trained):
+    work, _ = trained
+    out = _zoo("enjoy", "--algo", "robokoop", "--env", ENV_ID, "-f", "logs", "-n", "30", "--no-render", "--deterministic",
+               cwd=work)
+    assert "Error" not in out
+
+
+def test_continue_training_from_a_saved_model(trained):
+    work, run = trained
+    _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "-n", "50", "-i",
+         str(run / "RoboKoop-cartpole-swingup-v0.zip"), cwd=work)
+
+
+LOAD = """
+import sys, numpy as np
+from stable_baselines3.common.evaluation import evaluate_policy
+from sb3_robokoop import RoboKoop
+from stable_baselines3.common.vec_env import VecFrameStack
+from stable_baselines3.common.env_util import make_vec_env
+model = RoboKoop.load(sys.argv[1], device="cpu")
+obs = np.load(sys.argv[2])
+np.save(sys.argv[3], model.predict(obs, deterministic=True)[0])
+env = VecFrameStack(make_vec_env("RoboKoop/cartpole-swingup-v0", n_envs=1, seed=0,
+                    env_kwargs=dict(height=40, width=40, fast_render=True)), 3)
+with_env = RoboKoop.load(sys.argv[1], env=env, device="cpu")
+mean, std = evaluate_policy(with_env, env, n_eval_episodes=1)
+print("EVAL", mean)
+"""
+
+
+def test_zoo_models_load_in_a_fresh_process_with_identical_actions(trained, tmp_path):
+    from sb3_robokoop import RoboKoop
+
+    _, run = trained
+    for name in ("RoboKoop-cartpole-swingup-v0.zip", "best_model.zip"):
+        model = RoboKoop.load(run / name, device="cpu")
+        obs = np.random.default_rng(0).integers(0, 255, (4, *model.observation_space.shape), dtype=np.uint8)
+        np.save(tmp_path / "obs.npy", obs)
+        (tmp_path / "load.py").write_text(LOAD)
+        out = subprocess.run([sys.executable, str(tmp_path / "load.py"), str(run / name), str(tmp_path / "obs.npy"),
+                              str(tmp_path / "act.npy")], cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr[-3000:]
+        np.testing.assert_array_equal(np.load(tmp_path / "act.npy"), model.predict(obs, deterministic=True)[0])
+        assert "EVAL" in out.stdout
+
+
+def test_eval_env_gets_the_yaml_env_kwargs(tmp_path):
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    from sb3_robokoop.zoo import register_with_zoo
+
+    register_with_zoo()
+    (tmp_path / "tiny.yml").write_text(TINY_YAML)
+    manager = ExperimentManager(args=None, algo="robokoop", env_id=ENV_ID, log_folder=str(tmp_path / "logs"),
+                                config=str(tmp_path / "tiny.yml"), eval_freq=100, n_eval_episodes=1)
+    hyperparams, _ = manager.read_hyperparameters()
+    manager._preprocess_hyperparams(hyperparams)
+    assert manager.eval_env_kwargs == manager.env_kwargs == {"height": 40, "width": 40, "fast_render": True}
+    train_env, eval_env = manager.create_envs(1, no_log=True), manager.create_envs(1, eval_env=True)
+    assert train_env.observation_space == eval_env.observation_space
+    assert eval_env.observation_space.shape[-2:] == (40, 40) or eval_env.observation_space.shape[:2] == (40, 40)
+
+
+def test_optimize_two_trials_on_embedded_storage(tmp_path):
+    (tmp_path / "tiny.yml").write_text(TINY_YAML.replace("n_timesteps: 200", "n_timesteps: 150"))
+    out = _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "-optimize", "--n-trials", "2",
+               "--n-jobs", "1", "--sampler", "random", "--pruner", "none", "--n-evaluations", "1", "--eval-episodes", "1",
+               "--storage", str(tmp_path / "study.log"), "--study-name", "robokoop-test", cwd=tmp_path)
+    assert "Number of finished trials:  2" in out or "Number of finished trials: 2" in out, out[-2000:]
+    assert (tmp_path / "study.log").is_file()
+
+
+def test_unknown_env_and_bad_hyperparameter(tmp_path):
+    (tmp_path / "tiny.yml").write_text(TINY_YAML)
+    rl_zoo3 = Path(sys.executable).with_name("rl_zoo3")
+    out = subprocess.run([str(rl_zoo3), "train", "--algo", "robokoop", "--env", "RoboKoop/nope-v0", "-conf", "tiny.yml"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0 and "nope" in (out.stdout + out.stderr)
+    out = subprocess.run([str(rl_zoo3), "train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "-params",
+                          "not_a_param:3"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0 and "not_a_param" in (out.stdout + out.stderr)
