@@ -91,3 +91,82 @@ class EigenspectrumCallback(BaseCallback):
 
             plt.close(figure)
         return True
+
+
+class AtomicCheckpointCallback(BaseCallback):
+    """Checkpoint model, optimisers, entropy coefficient, replay buffer and counters every ``save_freq`` steps.
+
+    Each checkpoint is written under a new name (``step_<n>.zip`` and ``step_<n>_replay_buffer.pkl``),
+    then ``latest.json`` is replaced atomically (``os.replace``) to point at it, and older
+    checkpoints are removed. A crash at any moment leaves ``latest.json`` naming a complete
+    checkpoint. Resume with :func:`load_latest_checkpoint` or ``zoo_scripts/resume.py``.
+
+    :param save_freq: environment steps (per env) between checkpoints.
+    :param save_path: folder of the checkpoints.
+    :param keep: how many complete checkpoints to keep.
+    """
+
+    def __init__(self, save_freq: int, save_path: str, keep: int = 1, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(save_freq, bool) or not isinstance(save_freq, int) or save_freq <= 0:
+            raise ValueError(f"save_freq must be a positive integer, got {save_freq!r}")
+        if keep < 1:
+            raise ValueError(f"keep must be >= 1, got {keep!r}")
+        self.save_freq, self.save_path, self.keep = save_freq, save_path, keep
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            self.save_checkpoint()
+        return True
+
+    def save_checkpoint(self) -> str:
+        import json
+        import os
+
+        os.makedirs(self.save_path, exist_ok=True)
+        step = self.model.num_timesteps
+        model_file, buffer_file = f"step_{step}.zip", f"step_{step}_replay_buffer.pkl"
+        self.model.save(os.path.join(self.save_path, model_file))
+        if getattr(self.model, "replay_buffer", None) is not None:
+            self.model.save_replay_buffer(os.path.join(self.save_path, buffer_file))
+        manifest = os.path.join(self.save_path, "latest.json")
+        previous = _read_manifest(manifest).get("history", [])
+        history = [*previous, {"model": model_file, "replay_buffer": buffer_file, "num_timesteps": step}][-self.keep :]
+        tmp = manifest + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump({**history[-1], "history": history}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, manifest)
+        kept = {name for entry in history for name in (entry["model"], entry["replay_buffer"])}
+        for entry in previous:
+            for name in (entry["model"], entry["replay_buffer"]):
+                if name not in kept and os.path.exists(os.path.join(self.save_path, name)):
+                    os.remove(os.path.join(self.save_path, name))
+        if self.verbose:
+            print(f"Checkpoint at {step} steps in {self.save_path}")
+        return os.path.join(self.save_path, model_file)
+
+
+def _read_manifest(path: str) -> dict[str, Any]:
+    import json
+    import os
+
+    if not os.path.exists(path):
+        return {}
+    with open(path) as f:
+        return json.load(f)
+
+
+def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = None, **load_kwargs: Any):
+    """Load the newest complete checkpoint of ``save_path`` with its replay buffer, or raise FileNotFoundError."""
+    import os
+
+    manifest = _read_manifest(os.path.join(save_path, "latest.json"))
+    if not manifest:
+        raise FileNotFoundError(f"no checkpoint in {save_path!r} (latest.json is missing)")
+    model = algorithm_class.load(os.path.join(save_path, manifest["model"]), env=env, **load_kwargs)
+    buffer_path = os.path.join(save_path, manifest["replay_buffer"])
+    if os.path.exists(buffer_path):
+        model.load_replay_buffer(buffer_path)
+    return model

@@ -1,0 +1,113 @@
+"""Checkpoints, kill -9 and resume, determinism, non-finite losses, stress."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_robokoop import RoboKoop
+from sb3_robokoop.callbacks import AtomicCheckpointCallback, load_latest_checkpoint
+from tests.helpers import SMALL_POLICY, small_model
+
+ROOT = Path(__file__).resolve().parent.parent
+MODEL_KWARGS = json.dumps(dict(learning_starts=50, batch_size=16, buffer_size=1000, device="cpu", policy_kwargs=SMALL_POLICY))
+
+
+def _resume_cmd(ckpt, total):
+    return [sys.executable, str(ROOT / "zoo_scripts" / "resume.py"), "--checkpoint-dir", str(ckpt), "--env",
+            "RoboKoop/LinearPointMass-v0", "--total-timesteps", str(total), "--save-freq", "100", "--model-kwargs", MODEL_KWARGS]
+
+
+def test_kill_9_then_resume_reaches_the_total(tmp_path):
+    ckpt = tmp_path / "ckpt"
+    proc = subprocess.Popen(_resume_cmd(ckpt, 600), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    manifest = ckpt / "latest.json"
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if manifest.exists() and json.loads(manifest.read_text())["num_timesteps"] >= 200:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = json.loads(manifest.read_text())["num_timesteps"]
+    assert 200 <= killed_at < 600
+    out = subprocess.run(_resume_cmd(ckpt, 600), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    resumed_from = int(out.stdout.split("Resuming from ")[1].split()[0])
+    assert resumed_from == killed_at  # at most one checkpoint interval (100 steps) of experience was lost
+    assert "Finished at 600 steps" in out.stdout
+    model = load_latest_checkpoint(str(ckpt), RoboKoop, device="cpu")
+    assert model.num_timesteps == 600 and model.replay_buffer.size() > 0
+    assert sorted(p.name for p in ckpt.iterdir()) == ["latest.json", "step_600.zip", "step_600_replay_buffer.pkl"]
+
+
+def test_crash_while_saving_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    model = small_model()
+    callback = AtomicCheckpointCallback(10_000, str(tmp_path))
+    callback.init_callback(model)
+    model.learn(60)
+    callback.save_checkpoint()
+
+    def crash(path, *args, **kwargs):
+        Path(path).write_bytes(b"PK\x03\x04 half a zip")
+        raise KeyboardInterrupt("killed while writing")
+
+    model.num_timesteps = 120
+    monkeypatch.setattr(model, "save", crash)
+    with pytest.raises(KeyboardInterrupt):
+        callback.save_checkpoint()
+    restored = load_latest_checkpoint(str(tmp_path), RoboKoop, device="cpu")
+    assert restored.num_timesteps == 60
+
+
+def _params(model):
+    return th.cat([p.detach().flatten() for p in model.policy.state_dict().values() if p.dtype.is_floating_point])
+
+
+def test_same_seed_same_parameters_different_seed_different():
+    models = []
+    for seed in (3, 3, 4):  # SB3 seeds the global generators at construction: build and train one at a time
+        models.append(small_model(seed=seed))
+        models[-1].learn(110)
+    a, b, c = models
+    assert th.equal(_params(a), _params(b))
+    assert not th.equal(_params(a), _params(c))
+
+
+def test_non_finite_loss_stops_with_the_loss_name_and_keeps_checkpoints(tmp_path):
+    model = small_model()
+    callback = AtomicCheckpointCallback(10_000, str(tmp_path))
+    callback.init_callback(model)
+    model.learn(60)
+    callback.save_checkpoint()
+    before = (tmp_path / "step_60.zip").read_bytes()
+    with th.no_grad():
+        next(model.policy.critic.q_networks[0].parameters()).fill_(float("nan"))
+    with pytest.raises(FloatingPointError, match=r"critic_loss became non-finite .* at gradient step"):
+        model._gradient_step(16)
+    assert (tmp_path / "step_60.zip").read_bytes() == before
+
+
+@pytest.mark.slow
+def test_stress_ten_times_the_learning_rates_stays_finite():
+    model = small_model(learning_rate=1e-2, alpha_lr=1e-3, learning_starts=100, diagnostics_interval=50,
+                        policy_kwargs={**SMALL_POLICY, "koopman_lr": 1e-2, "mu_init": "learnable"})
+    radii = []
+    original = model.closed_loop_spectral_radius
+
+    def record():
+        radii.append(original())
+        return radii[-1]
+
+    model.closed_loop_spectral_radius = record
+    model.learn(3100)
+    assert len(radii) >= 3000 // 50 and np.all(np.isfinite(radii))
+    assert all(th.isfinite(p).all() for p in model.policy.parameters())
+    mu = model.policy.actor.dynamics.mu.detach()
+    assert float(mu.min()) >= -0.5 and float(mu.max()) <= -0.01
