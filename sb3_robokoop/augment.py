@@ -8,20 +8,19 @@ import torch as th
 def random_crop(images: th.Tensor, size: int, generator: th.Generator | None = None) -> th.Tensor:
     """An independent random ``size x size`` crop of each image of a (B, C, H, W) batch (any dtype).
 
-    Done by one gather on precomputed row/column indices, so cropping stays cheap on
-    ``uint8`` frames before they are converted to floats.
+    Each crop is a strided slice copied into one preallocated tensor: on ``uint8`` frames
+    this is several times faster than a gather with index tensors, and it keeps the
+    conversion to floats for after the crop, on fewer pixels.
     """
-    batch, _, height, width = images.shape
+    batch, channels, height, width = images.shape
     if height == size and width == size:
         return images
-    top = th.randint(0, height - size + 1, (batch,), generator=generator, device=images.device)
-    left = th.randint(0, width - size + 1, (batch,), generator=generator, device=images.device)
-    offsets = th.arange(size, device=images.device)
-    rows = (top[:, None] + offsets)[:, None, :, None]  # (B, 1, size, 1)
-    cols = (left[:, None] + offsets)[:, None, None, :]  # (B, 1, 1, size)
-    batch_idx = th.arange(batch, device=images.device)[:, None, None, None]
-    channel_idx = th.arange(images.shape[1], device=images.device)[None, :, None, None]
-    return images[batch_idx, channel_idx, rows, cols]
+    top = th.randint(0, height - size + 1, (batch,), generator=generator).tolist()
+    left = th.randint(0, width - size + 1, (batch,), generator=generator).tolist()
+    out = th.empty((batch, channels, size, size), dtype=images.dtype, device=images.device)
+    for i, (row, col) in enumerate(zip(top, left)):
+        out[i] = images[i, :, row : row + size, col : col + size]
+    return out
 
 
 def center_crop(images: th.Tensor, size: int) -> th.Tensor:

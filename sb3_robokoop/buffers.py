@@ -135,7 +135,8 @@ class SequenceReplayBuffer(ReplayBuffer):
         lags = np.arange(self.frame_stack - 1, -1, -1)  # oldest frame first
         sources = slots[..., None] - lags
         present = self._follows(sources % self.buffer_size, lags + 0 * sources)
-        frames = self.frames[sources % self.buffer_size] * present[(...,) + (None,) * (self.frames.ndim - 1)]
+        frames = self.frames[sources % self.buffer_size]
+        frames[~present] = 0  # before the episode's start: VecFrameStack's zero padding
         return frames.reshape(*slots.shape, *self.obs_shape)
 
     def sample_sequences(self, batch_size: int, horizon: int, env: VecNormalize | None = None) -> SequenceSamples:

@@ -46,15 +46,15 @@ class AuxiliaryLossCallback(BaseCallback):
 
         :param latents: query encodings z_t (B, 2n), with gradient.
         :param positives: key encodings of a second crop of o_t (B, 2n).
-        :param actions: u_t .. u_{t+H-1} (B, H, m).
-        :param targets: key encodings of o_{t+1} .. o_{t+H} (B, H, 2n).
-        :param mask: (B, H), 1 where o_{t+k} lies in the same episode.
+        :param actions: u_t .. u_{t+H-1} of the first P samples (P, H, m).
+        :param targets: key encodings of o_{t+1} .. o_{t+H} of the first P samples (P, H, 2n).
+        :param mask: (P, H), 1 where o_{t+k} lies in the same episode.
         """
         out: dict[str, th.Tensor] = {}
         if self.contrastive_coef:
             out["contrastive_loss"] = self.contrastive_coef * policy.contrastive.loss(latents, positives)
         if self.prediction_coef:
-            predicted = policy.actor.dynamics.rollout(latents.float(), actions)
+            predicted = policy.actor.dynamics.rollout(latents[: targets.shape[0]].float(), actions)
             error = ((predicted - targets.float()) ** 2).mean(dim=-1)
             out["prediction_loss"] = self.prediction_coef * (error * mask).sum() / mask.sum().clamp(min=1.0)
         return out

@@ -78,6 +78,13 @@ def test_each_image_is_encoded_once_per_gradient_step():
     horizon = model.koopman_horizon
     # query: o_t once; key: one positive crop of o_t, o_{t+1..t+H}, and the goal image.
     assert counts == {"query": 16, "key": 16 * (1 + horizon) + 1}
+    model.prediction_batch_fraction = 0.25
+    counts.update(query=0, key=0)
+    hooks = [model.policy.encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("query", counts["query"] + len(o))),
+             model.policy.key_encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("key", counts["key"] + len(o)))]
+    model._gradient_step(16)
+    # the far prediction targets o_{t+2..t+H} only for a quarter of the batch
+    assert counts == {"query": 16, "key": 16 * 2 + 4 * (horizon - 1) + 1}
 
 
 def test_auxiliary_losses_can_be_configured_or_switched_off():
@@ -241,3 +248,19 @@ def test_bad_hyperparameters_name_themselves():
             small_model(**kwargs)
     with pytest.raises(ValueError, match="prediction_coef"):
         AuxiliaryLossCallback(prediction_coef=-0.1)
+
+
+def test_cached_inference_gains_follow_every_parameter_change():
+    model = small_model()
+    model.learn(60)
+    actor = model.policy.actor
+    with th.no_grad():
+        first = actor.lqr_gains()
+        assert actor.lqr_gains() is first  # unchanged parameters: reused
+        actor.lqr.log_q.add_(0.5)
+        changed = actor.lqr_gains()
+        assert changed is not first and not th.equal(changed[0], first[0])
+        model.policy.key_encoder.head[0].weight.mul_(1.1)  # the goal encoding moves with the key encoder
+        assert not th.equal(actor.lqr_gains()[1], changed[1])
+    fresh = actor.lqr.gains(*actor.dynamics.linear_system(), actor.goal())
+    th.testing.assert_close(actor.lqr_gains()[0].detach(), fresh[0].detach())

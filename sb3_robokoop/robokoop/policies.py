@@ -60,6 +60,7 @@ class LQRActor(BasePolicy):
         self.mlp_head = nn.Sequential(*create_mlp(features_dim, action_dim, [hidden_dim, hidden_dim])) if controller == "mlp" else None
         self.action_dist = SquashedDiagGaussianDistribution(action_dim)
         self.log_std_init = log_std_init
+        self._gains_cache: tuple[tuple, tuple[th.Tensor, th.Tensor]] | None = None  # inference only: (key, gains)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -94,9 +95,21 @@ class LQRActor(BasePolicy):
         """
         if self.mlp_head is not None:
             return None
+        cacheable = goal is None and not th.is_grad_enabled()
+        if cacheable and self._gains_cache is not None and self._gains_cache[0] == self._gains_key():
+            return self._gains_cache[1]
         with th.autocast(device_type=self.log_std.device.type, enabled=False):
             a_op, b = self.dynamics.linear_system()
-            return self.lqr.gains(a_op, b, self.goal() if goal is None else goal)
+            gains = self.lqr.gains(a_op, b, self.goal() if goal is None else goal)
+        if cacheable:
+            self._gains_cache = (self._gains_key(), gains)
+        return gains
+
+    def _gains_key(self) -> tuple:
+        """Identity and in-place version of every tensor the gains depend on (changes on any update or load)."""
+        tensors = [*self.dynamics.parameters(), *self.dynamics.buffers(), *self.lqr.parameters(), self.goal_latent,
+                   self.goal_observation, self.has_goal_observation, *self.goal_encoder.parameters()]
+        return tuple((id(t), t._version) for t in tensors)
 
     def mean_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
         """The pre-tanh mean action for latents (B, 2n): ``-K_0 z + k_0``, or the MLP head."""
@@ -264,10 +277,16 @@ class RoboKoopPolicy(SACPolicy):
     def is_image_policy(self) -> bool:
         return isinstance(self.encoder, KoopmanCnnEncoder)
 
-    def augment(self, observations: th.Tensor) -> th.Tensor:
-        """Training view of raw observations: a random crop of uint8 frames scaled to [0, 1], or noisy states."""
+    def augment(self, observations: th.Tensor, dtype: th.dtype = th.float32) -> th.Tensor:
+        """Training view of raw observations: a random crop of uint8 frames scaled to [0, 1], or noisy states.
+
+        ``dtype`` lets the bf16 profile convert the crops straight to bfloat16 (half the memory traffic).
+        """
         if self.is_image_policy:
-            return random_crop(observations, self.encoder.crop_size).float().div_(255.0)
+            crops = random_crop(observations, self.encoder.crop_size)
+            if self.encoder.channels_last:
+                crops = crops.contiguous(memory_format=th.channels_last)
+            return crops.to(dtype).mul_(1.0 / 255.0)
         return multiplicative_noise(observations.float(), self.koopman_options["augmentation_noise"])
 
     def goal_observation_from_frame(self, frame: np.ndarray) -> np.ndarray | None:

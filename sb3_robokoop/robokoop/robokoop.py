@@ -68,6 +68,9 @@ class RoboKoop(SAC):
         none is given (False trains plain SAC losses only).
     :param alpha_lr: temperature learning rate (1e-4); :param alpha_beta: its Adam beta1 (0.5).
     :param actor_update_freq: gradient steps per actor update (1).
+    :param prediction_batch_fraction: share of the batch that gets the H-step prediction
+        loss (1.0). Its targets o_{t+2..t+H} are the only extra images a step encodes; the CPU
+        profile uses 0.25.
     :param bf16: run encoders and critics under bfloat16 autocast (the CPU profile).
     :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
     """
@@ -100,6 +103,7 @@ class RoboKoop(SAC):
         alpha_lr: float = 1e-4,
         alpha_beta: float = 0.5,
         actor_update_freq: int = 1,
+        prediction_batch_fraction: float = 1.0,
         bf16: bool = False,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
@@ -122,7 +126,10 @@ class RoboKoop(SAC):
         self.encoder_tau, self.koopman_horizon, self.koopman_coef = encoder_tau, koopman_horizon, koopman_coef
         self.contrastive_coef, self.auxiliary_losses = contrastive_coef, auxiliary_losses
         self.alpha_lr, self.alpha_beta, self.actor_update_freq = alpha_lr, alpha_beta, actor_update_freq
+        if not 0.0 < prediction_batch_fraction <= 1.0:
+            raise ValueError(f"prediction_batch_fraction must be in (0, 1], got {prediction_batch_fraction!r}")
         self.bf16, self.diagnostics_interval = bf16, diagnostics_interval
+        self.prediction_batch_fraction = prediction_batch_fraction
         if isinstance(env, str):
             env = gym.make(env)
         if env is not None:
@@ -250,17 +257,31 @@ class RoboKoop(SAC):
             self.logger.record(key, float(np.mean(values)))
         self._record_koopman_diagnostics()
 
-    def _encode(self, batch) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """Encode each image of the batch once: z_t (grad), z+ and z_{t+1..t+H} (key encoder)."""
+    def prediction_batch_size(self, batch_size: int) -> int:
+        """How many samples of a batch get the H-step prediction loss (``prediction_batch_fraction``)."""
+        return max(1, round(batch_size * self.prediction_batch_fraction))
+
+    def _encode(self, batch) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """Encode each image of the batch once.
+
+        Returns z_t (B, 2n, with grad), z+ (B, 2n), z_{t+1} (B, 2n) and the prediction
+        targets z_{t+1..t+H} (P, H, 2n) of the first P = ``prediction_batch_size(B)`` samples,
+        all but z_t from the key encoder.
+        """
         observations = batch.observations
         batch_size, steps = observations.shape[:2]
-        query_input = self.policy.augment(observations[:, 0])
-        key_input = self.policy.augment(th.cat([observations[:, 0], observations[:, 1:].flatten(0, 1)]))
+        n_pred = self.prediction_batch_size(batch_size)
+        dtype = th.bfloat16 if self.bf16 else th.float32
+        query_input = self.policy.augment(observations[:, 0], dtype)
+        key_images = [observations[:, 0], observations[:, 1], observations[:n_pred, 2:].flatten(0, 1)]
+        key_input = self.policy.augment(th.cat(key_images), dtype)
         with self._autocast():
             latents = self.policy.encoder(query_input)
             with th.no_grad():
                 keys = self.policy.key_encoder(key_input).float()
-        return latents, keys[:batch_size], keys[batch_size:].view(batch_size, steps - 1, -1)
+        positives, next_latents, later = keys[:batch_size], keys[batch_size : 2 * batch_size], keys[2 * batch_size :]
+        targets = th.cat([next_latents[:n_pred, None], later.view(n_pred, steps - 2, -1)], dim=1)
+        return latents, positives, next_latents, targets
 
     def _check_finite(self, name: str, value: th.Tensor) -> None:
         if not th.isfinite(value).all():
@@ -279,11 +300,10 @@ class RoboKoop(SAC):
 
         ``goal``: this step's goal latent (the goal image is encoded once per step).
         """
-        latents, positives, targets = self._encode(batch)
+        latents, positives, next_latents, targets = self._encode(batch)
         ent_coef = self._entropy_coefficient()
         actor, critic = self.policy.actor, self.policy.critic
         with th.no_grad():
-            next_latents = targets[:, 0]
             next_actions, next_log_prob = actor.action_log_prob_from_features(next_latents, actor.lqr_gains(goal))
             with self._autocast():
                 next_q = th.cat(self.policy.critic_target.q_values(next_latents, next_actions), dim=1)
@@ -294,7 +314,8 @@ class RoboKoop(SAC):
         critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
         losses = {"train/critic_loss": critic_loss}
         if self.aux_callback is not None:
-            aux = self.aux_callback.losses(self.policy, latents, positives, batch.actions, targets, batch.mask)
+            n_pred = targets.shape[0]
+            aux = self.aux_callback.losses(self.policy, latents, positives, batch.actions[:n_pred], targets, batch.mask[:n_pred])
             losses.update({f"train/{k}": v for k, v in aux.items()})
         total = sum(losses.values())
         for name, value in losses.items():
