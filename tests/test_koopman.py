@@ -105,7 +105,7 @@ def test_zero_order_hold_equals_expm_of_augmented_system():
 
 
 @pytest.mark.parametrize("tau", [1, 5, 200])
-@pytest.mark.parametrize("method", ["vandermonde", "fft"])
+@pytest.mark.parametrize("method", ["cumsum", "vandermonde", "fft", "auto"])
 def test_parallel_rollout_equals_recurrence(tau, method):
     th.manual_seed(1)
     model = SpectralKoopman(8, 3, rollout=method, dt_init=0.05)
@@ -116,6 +116,20 @@ def test_parallel_rollout_equals_recurrence(tau, method):
         z = model.step(z, actions[:, k])
         steps.append(z)
     th.testing.assert_close(parallel, th.stack(steps, 1), rtol=1e-4, atol=1e-4)
+
+
+def test_cumsum_rollout_stays_exact_for_fast_decay_and_long_horizons():
+    th.manual_seed(3)
+    model = SpectralKoopman(4, 2, mu_init="learnable", mu_value=-0.45, dt_init=0.5, rollout="cumsum")
+    z0, actions = th.randn(3, 8), th.randn(3, 120, 2)  # growth exp(0.45 * 0.5 * 120) = e^27: float64 path
+    z, steps = z0, []
+    for k in range(120):
+        z = model.step(z, actions[:, k])
+        steps.append(z)
+    th.testing.assert_close(model.rollout(z0, actions), th.stack(steps, 1), rtol=1e-4, atol=1e-4)
+    model.rollout_method = "auto"  # beyond e^30 auto switches to the FFT
+    long_actions = th.randn(3, 400, 2)
+    assert th.isfinite(model.rollout(z0, long_actions)).all()
 
 
 def test_linear_system_is_the_step():

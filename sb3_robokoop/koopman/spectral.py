@@ -12,8 +12,14 @@ and the tau-step prediction (the paper's prediction law)::
     z_hat_{t+k} = lambda_bar^k z_t + sum_{s<k} lambda_bar^(k-1-s) c_{t+s},   c = L_bar u
 
 is computed for all k at once: the powers ``lambda_bar^k = exp(k dt lambda)`` form a
-Vandermonde matrix, and the sum is a causal convolution of ``c`` with those powers,
-done by a Toeplitz product for short horizons or by FFT (O(tau log tau)) for long ones.
+Vandermonde matrix, and the sum is a causal convolution of ``c`` with those powers. Three
+exact ways to compute it, none a Python loop over steps:
+
+- ``cumsum`` (default): ``lambda_bar^k (z_t + cumsum_s(lambda_bar^-(s+1) c_s))``, O(n tau); the
+  factor ``lambda_bar^-s`` grows like ``exp(-dt mu tau)``, so it runs in float64 when that
+  exceeds e^5 and ``auto`` hands over to the FFT past e^30;
+- ``vandermonde``: a lower-triangular Toeplitz product, O(n tau^2);
+- ``fft``: zero-padded FFT convolution, O(n tau log tau).
 
 The latent is handled in its real view ``[Re z, Im z]`` (2n reals) everywhere outside
 this module, so critics and the LQR see ordinary real vectors.
@@ -29,7 +35,10 @@ from torch import nn
 
 MU_INIT_STRATEGIES = ("constant", "learnable")
 OMEGA_INIT_STRATEGIES = ("increasing", "random")
-ROLLOUT_METHODS = ("auto", "vandermonde", "fft")
+ROLLOUT_METHODS = ("auto", "cumsum", "vandermonde", "fft")
+#: ``cumsum`` rescales by lambda_bar^-s, which grows like exp(-dt*mu*tau); past these exponents
+#: it runs in float64, and past the second one ``auto`` falls back to the FFT.
+CUMSUM_FLOAT32_GROWTH, CUMSUM_MAX_GROWTH = 5.0, 30.0
 
 
 def real_to_complex(z: th.Tensor) -> th.Tensor:
@@ -57,8 +66,9 @@ class SpectralKoopman(nn.Module):
     :param mu_bounds: interval kept for the real parts, default [-0.5, -0.01].
     :param dt_init: initial zero-order-hold step; ``None`` means 1/n, which spreads the
         discrete angles omega_j*dt evenly over (0, pi] (see the README).
-    :param rollout: ``"vandermonde"`` (Toeplitz product), ``"fft"`` or ``"auto"`` (FFT when
-        the horizon exceeds ``fft_threshold``).
+    :param rollout: ``"cumsum"``, ``"vandermonde"`` (Toeplitz product), ``"fft"``, or ``"auto"``
+        (cumsum while its rescaling stays well conditioned, else FFT beyond ``fft_threshold``
+        steps and Toeplitz below).
     """
 
     def __init__(
@@ -145,11 +155,28 @@ class SpectralKoopman(nn.Module):
         tau = actions.shape[1]
         lam = self.continuous_eigenvalues()
         _, control = self.discretize()
-        c = actions.float().to(control.dtype) @ control.transpose(0, 1)  # (B, tau, n) complex
-        powers = th.exp(self.dt * th.arange(tau + 1, device=lam.device).unsqueeze(-1) * lam)  # Vandermonde (tau+1, n)
-        free = powers[1:] * real_to_complex(z0).unsqueeze(1)  # lambda_bar^k z_t, k = 1..tau
-        use_fft = self.rollout_method == "fft" or (self.rollout_method == "auto" and tau > self.fft_threshold)
-        forced = causal_convolution_fft(powers[:tau], c) if use_fft else causal_convolution_toeplitz(powers[:tau], c)
+        # One real matmul whose output, read as interleaved (re, im) pairs, is c = L_bar u without a copy.
+        interleaved = th.view_as_real(control).permute(1, 0, 2).reshape(self.action_dim, 2 * self.n_modes)
+        c = th.view_as_complex((actions.float() @ interleaved).view(*actions.shape[:2], self.n_modes, 2))  # (B, tau, n)
+        z0 = real_to_complex(z0).unsqueeze(1)
+        growth = float((-self.dt * self.mu).max().detach()) * tau
+        method = self.rollout_method
+        if method == "auto":
+            method = "cumsum" if growth <= CUMSUM_MAX_GROWTH else ("fft" if tau > self.fft_threshold else "vandermonde")
+        if method == "cumsum":
+            # z_hat_k = lambda_bar^k (z_t + sum_{s<k} lambda_bar^-(s+1) c_s): one rescale, one cumsum, one product.
+            high = growth > CUMSUM_FLOAT32_GROWTH
+            dtype = th.complex128 if high else th.complex64
+            steps = th.arange(1, tau + 1, device=lam.device, dtype=th.float64 if high else th.float32).unsqueeze(-1)
+            log_lam = (self.dt * lam).to(dtype)
+            inner = th.cumsum(c.to(dtype) * th.exp(-steps * log_lam), dim=1) + z0.to(dtype)
+            return complex_to_real((inner * th.exp(steps * log_lam)).to(th.complex64))
+        powers = th.exp(self.dt * th.arange(tau + 1, device=lam.device, dtype=th.float32).unsqueeze(-1) * lam)  # Vandermonde
+        free = powers[1:] * z0  # lambda_bar^k z_t, k = 1..tau
+        if method == "fft":
+            forced = causal_convolution_fft(powers[:tau], c)
+        else:
+            forced = causal_convolution_toeplitz(powers[:tau], c)
         return complex_to_real(free + forced)
 
     def extra_repr(self) -> str:

@@ -1,0 +1,348 @@
+"""Compute benchmarks, measured side by side in one run (medians of repeats, and ratios).
+
+    python zoo_scripts/benchmark_compute.py [--repeats 15] [--quick]
+
+1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
+   same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
+   configuration (100 -> 84 px, batch 128, fp32) and at the CPU profile (72 -> 64, batch 64, bf16);
+2. latent prediction cost for horizons 5..512: spectral (Vandermonde, FFT), dense Koopman,
+   MLP, GRU and Transformer dynamics of the same width: multiply-accumulates and wall time;
+3. replay memory per transition and sampling time against SB3's ReplayBuffer;
+4. environment throughput of DMCPixels against raw dm-control physics + render.
+
+Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png.
+No number is asserted anywhere: this script prints what it measures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import time
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecFrameStack, VecTransposeImage
+from torch import nn
+
+from sb3_robokoop import RoboKoop
+from sb3_robokoop.buffers import SequenceReplayBuffer
+from sb3_robokoop.envs import DMCPixels
+from sb3_robokoop.koopman import DenseKoopman, SpectralKoopman
+
+OUT = Path(__file__).resolve().parent.parent / "benchmarks"
+CONFIGS = {
+    "paper (100->84 px, batch 128, fp32)": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0),
+    "CPU profile (72->64 px, batch 64, bf16)": dict(size=72, crop=64, batch=64, bf16=True, channels_last=True, fraction=0.25),
+}
+
+
+def median_time(fn, repeats: int, warmup: int = 2) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def pixel_env(size: int, seed: int = 0):
+    return VecFrameStack(make_vec_env("RoboKoop/cartpole-swingup-v0", n_envs=1, seed=seed,
+                                      env_kwargs=dict(height=size, width=size, fast_render=True)), 3)
+
+
+def robokoop_model(cfg: dict, controller: str = "lqr") -> RoboKoop:
+    model = RoboKoop("CnnPolicy", pixel_env(cfg["size"]), batch_size=cfg["batch"], learning_starts=cfg["batch"] + 10,
+                     buffer_size=2000, bf16=cfg["bf16"], prediction_batch_fraction=cfg["fraction"], device="cpu", seed=0,
+                     policy_kwargs=dict(controller=controller,
+                                        features_extractor_kwargs=dict(crop_size=cfg["crop"], channels_last=cfg["channels_last"])))
+    model.learn(cfg["batch"] + 20)
+    return model
+
+
+def curl_style_step(model: RoboKoop, batch_size: int) -> None:
+    """A CURL update with RoboKoop's modules: what the contrastive-only baseline costs.
+
+    CURL encodes o_t for the critic (grad), o_{t+1} with the online encoder for the next
+    action and with the target encoder for the target Q, o_t again (detached) for the actor,
+    an anchor crop (grad) and a positive crop (target encoder) for the contrastive loss.
+    """
+    policy, actor, critic = model.policy, model.policy.actor, model.policy.critic
+    batch = model.replay_buffer.sample_sequences(batch_size, 1)
+    dtype = th.bfloat16 if model.bf16 else th.float32
+    obs, nxt = (policy.augment(batch.observations[:, k], dtype) for k in (0, 1))
+    anchor, positive = (policy.augment(batch.observations[:, 0], dtype) for _ in range(2))
+    alpha = th.exp(model.log_ent_coef.detach())
+    with model._autocast():
+        with th.no_grad():
+            next_action, next_logp = actor.action_log_prob_from_features(policy.encoder(nxt).float())
+            next_q = th.cat(policy.critic_target.q_values(policy.key_encoder(nxt), next_action), 1).min(1, keepdim=True).values
+            target = batch.rewards + model.gamma * (next_q - alpha * next_logp.reshape(-1, 1))
+        current = critic.q_values(policy.encoder(obs), batch.actions[:, 0])
+    critic_loss = 0.5 * sum(F.mse_loss(q, target) for q in current)
+    critic.optimizer.zero_grad()
+    critic_loss.backward()
+    critic.optimizer.step()
+    with model._autocast():
+        with th.no_grad():
+            z = policy.encoder(obs).float()
+        action, logp = actor.action_log_prob_from_features(z)
+        q_pi = th.cat(critic.q_values(z, action), 1).min(1, keepdim=True).values
+    actor_loss = (alpha * logp.reshape(-1, 1) - q_pi).mean()
+    actor.optimizer.zero_grad()
+    actor_loss.backward()
+    actor.optimizer.step()
+    alpha_loss = -(model.log_ent_coef * (logp.reshape(-1, 1) + model.target_entropy).detach()).mean()
+    model.ent_coef_optimizer.zero_grad()
+    alpha_loss.backward()
+    model.ent_coef_optimizer.step()
+    with model._autocast():
+        anchor_z = policy.encoder(anchor)
+        with th.no_grad():
+            positive_z = policy.key_encoder(positive)
+    contrastive = policy.contrastive.loss(anchor_z, positive_z)
+    critic.optimizer.zero_grad()
+    contrastive.backward()
+    critic.optimizer.step()
+    polyak_update(critic.q_parameters(), policy.critic_target.q_parameters(), model.tau)
+    polyak_update(policy.encoder.parameters(), policy.key_encoder.parameters(), model.encoder_tau)
+
+
+def bench_gradient_steps(repeats: int) -> dict:
+    results = {}
+    for name, cfg in CONFIGS.items():
+        th.manual_seed(0)
+        robokoop = robokoop_model(cfg)
+        curl = robokoop_model(cfg, controller="mlp")
+        sac = SAC("CnnPolicy", pixel_env(cfg["crop"]), batch_size=cfg["batch"], learning_starts=cfg["batch"] + 10,
+                  buffer_size=2000, device="cpu", seed=0, policy_kwargs=dict(net_arch=[1024, 1024]))
+        sac.learn(cfg["batch"] + 20)
+        row = {
+            "robokoop_step_s": median_time(lambda m=robokoop, b=cfg["batch"]: m._gradient_step(b), repeats),
+            "curl_style_step_s": median_time(lambda m=curl, b=cfg["batch"]: curl_style_step(m, b), repeats),
+            "sb3_sac_step_s": median_time(lambda m=sac, b=cfg["batch"]: m.train(1, b), repeats),
+        }
+        row["robokoop_over_curl"] = row["robokoop_step_s"] / row["curl_style_step_s"]
+        row["robokoop_over_sb3_sac"] = row["robokoop_step_s"] / row["sb3_sac_step_s"]
+        results[name] = row
+        print(name, json.dumps(row, indent=1))
+    return results
+
+
+class MlpDynamics(nn.Module):
+    def __init__(self, dim, m, hidden=1024):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(dim + m, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, dim))
+
+    def rollout(self, z, u):
+        out = []
+        for k in range(u.shape[1]):
+            z = self.net(th.cat([z, u[:, k]], 1))
+            out.append(z)
+        return th.stack(out, 1)
+
+
+class GruDynamics(nn.Module):
+    def __init__(self, dim, m):
+        super().__init__()
+        self.cell = nn.GRUCell(m, dim)
+
+    def rollout(self, z, u):
+        out = []
+        for k in range(u.shape[1]):
+            z = self.cell(u[:, k], z)
+            out.append(z)
+        return th.stack(out, 1)
+
+
+class TransformerDynamics(nn.Module):
+    def __init__(self, dim, m):
+        super().__init__()
+        self.embed = nn.Linear(m, dim)
+        self.layer = nn.TransformerEncoderLayer(dim, 4, 4 * dim, dropout=0.0, batch_first=True)
+
+    def rollout(self, z, u):
+        tokens = self.embed(u) + z.unsqueeze(1)
+        mask = nn.Transformer.generate_square_subsequent_mask(u.shape[1])
+        return self.layer(tokens, src_mask=mask, is_causal=True)
+
+
+def prediction_macs(model: str, tau: int, n: int, m: int) -> float:
+    """Multiply-accumulates of one tau-step rollout per sample (a complex MAC = 4 real)."""
+    d = 2 * n
+    if model == "spectral (Vandermonde)":
+        return 4 * (tau * n * m + 2 * tau * n + tau * tau * n / 2)
+    if model == "spectral (FFT)":
+        size = 2 * tau
+        return 4 * (tau * n * m + 2 * tau * n) + 4 * n * (3 * size / 2 * math.log2(size) + size)
+    if model == "dense Koopman":
+        return tau * (d * d + d * m)
+    if model == "MLP":
+        return tau * ((d + m) * 1024 + 1024 * 1024 + 1024 * d)
+    if model == "GRU":
+        return tau * 3 * (m * d + d * d)
+    if model == "Transformer":
+        return tau * (m * d + 4 * d * d + 8 * d * d) + 2 * tau * tau * d
+    raise KeyError(model)
+
+
+def bench_prediction(repeats: int, horizons: list[int], n: int = 128, m: int = 6, batch: int = 128) -> dict:
+    th.manual_seed(0)
+    models = {
+        "spectral (Vandermonde)": SpectralKoopman(n, m, rollout="vandermonde"),
+        "spectral (FFT)": SpectralKoopman(n, m, rollout="fft"),
+        "dense Koopman": DenseKoopman(n, m),
+        "MLP": MlpDynamics(2 * n, m),
+        "GRU": GruDynamics(2 * n, m),
+        "Transformer": TransformerDynamics(2 * n, m),
+    }
+    results = {name: {"tau": [], "macs": [], "seconds": []} for name in models}
+    z = th.randn(batch, 2 * n)
+    for tau in horizons:
+        u = th.randn(batch, tau, m)
+        for name, model in models.items():
+            with th.no_grad():
+                seconds = median_time(lambda mdl=model, uu=u: mdl.rollout(z, uu), max(3, repeats // 3), warmup=1)
+            results[name]["tau"].append(tau)
+            results[name]["macs"].append(prediction_macs(name, tau, n, m))
+            results[name]["seconds"].append(seconds)
+        print("tau", tau, {k: f"{v['seconds'][-1] * 1e3:.2f} ms" for k, v in results.items()})
+    return results
+
+
+def bench_replay(repeats: int) -> dict:
+    env = VecTransposeImage(VecFrameStack(make_vec_env("RoboKoop/cartpole-swingup-v0", n_envs=1, seed=0,
+                                                       env_kwargs=dict(fast_render=True)), 3))
+    size = 1000
+    ours = SequenceReplayBuffer(size, env.observation_space, env.action_space, device="cpu", frame_stack=3)
+    stock = ReplayBuffer(size, env.observation_space, env.action_space, device="cpu", handle_timeout_termination=True)
+    obs = env.reset()
+    for _ in range(600):
+        action = np.random.uniform(-1, 1, (1, 1)).astype(np.float32)
+        new_obs, reward, done, infos = env.step(action)
+        next_obs = infos[0]["terminal_observation"][None] if done[0] else new_obs
+        ours.add(obs, next_obs, action, reward, done, infos)
+        stock.add(obs, next_obs, action, reward, done, infos)
+        obs = new_obs
+    stock_bytes = sum(a.nbytes for a in (stock.observations, stock.next_observations, stock.actions, stock.rewards, stock.dones,
+                                         stock.timeouts)) / size
+    row = {
+        "observation": list(env.observation_space.shape),
+        "ours_bytes_per_transition": ours.nbytes_per_transition(),
+        "sb3_bytes_per_transition": stock_bytes,
+        "ours_sample_128x(1+5)_s": median_time(lambda: ours.sample_sequences(128, 5), repeats),
+        "ours_sample_128x(1+1)_s": median_time(lambda: ours.sample_sequences(128, 1), repeats),
+        "sb3_sample_128_s": median_time(lambda: stock.sample(128), repeats),
+    }
+    row["memory_ratio"] = row["ours_bytes_per_transition"] / row["sb3_bytes_per_transition"]
+    print("replay", json.dumps(row, indent=1))
+    return row
+
+
+def bench_env(steps: int) -> dict:
+    from dm_control import suite
+
+    ours = DMCPixels("cartpole", "swingup", action_repeat=8)
+    raw = suite.load("cartpole", "swingup", task_kwargs={"random": 0})
+    action = np.zeros(1)
+
+    def run_ours():
+        ours.reset(seed=0)
+        for _ in range(steps):
+            ours.step(action)
+
+    def run_raw():
+        raw.reset()
+        for _ in range(steps):
+            for _ in range(8):
+                raw.step(action)
+            raw.physics.render(100, 100, camera_id=0)
+
+    row = {"ours_s_per_agent_step": median_time(run_ours, 5, 1) / steps, "raw_s_per_agent_step": median_time(run_raw, 5, 1) / steps}
+    row["overhead"] = row["ours_s_per_agent_step"] / row["raw_s_per_agent_step"] - 1
+    print("env", json.dumps(row, indent=1))
+    return row
+
+
+def plot_prediction(results: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name, row in results.items():
+        axes[0].loglog(row["tau"], row["macs"], marker="o", label=name)
+        axes[1].loglog(row["tau"], np.array(row["seconds"]) * 1e3, marker="o", label=name)
+    axes[0].set(xlabel="prediction horizon tau", ylabel="MACs per sample", title="Multiply-accumulates")
+    axes[1].set(xlabel="prediction horizon tau", ylabel="ms per batch of 128", title="Wall time (CPU, median)")
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(OUT / "prediction_cost.png", dpi=110)
+
+
+def markdown(report: dict) -> str:
+    lines = [f"Measured {report['date']} on {report['machine']} with `{report['command']}`.", "",
+             "### Gradient step (median seconds)", "",
+             "| configuration | RoboKoop | CURL-style contrastive-only | SB3 SAC CnnPolicy | RoboKoop / CURL | RoboKoop / SAC |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for name, row in report["gradient_step"].items():
+        lines.append(f"| {name} | {row['robokoop_step_s']:.3f} | {row['curl_style_step_s']:.3f} | {row['sb3_sac_step_s']:.3f} | "
+                     f"{row['robokoop_over_curl']:.2f} | {row['robokoop_over_sb3_sac']:.2f} |")
+    lines += ["", "### Latent prediction (MACs per sample / ms per batch of 128)", "",
+              "| tau | " + " | ".join(report["prediction"]) + " |", "| --- |" + " --- |" * len(report["prediction"])]
+    taus = next(iter(report["prediction"].values()))["tau"]
+    for i, tau in enumerate(taus):
+        cells = [f"{row['macs'][i]:.3g} / {row['seconds'][i] * 1e3:.2f}" for row in report["prediction"].values()]
+        lines.append(f"| {tau} | " + " | ".join(cells) + " |")
+    r = report["replay"]
+    lines += ["", "### Replay", "", "| | ours (SequenceReplayBuffer) | SB3 ReplayBuffer | ratio |", "| --- | --- | --- | --- |",
+              f"| bytes per transition ({'x'.join(map(str, r['observation']))} uint8) | {r['ours_bytes_per_transition']:.0f} | "
+              f"{r['sb3_bytes_per_transition']:.0f} | {r['memory_ratio']:.3f} |",
+              f"| sample 128 (ours: 1+1 steps / 1+5 steps) | {r['ours_sample_128x(1+1)_s'] * 1e3:.2f} ms / "
+              f"{r['ours_sample_128x(1+5)_s'] * 1e3:.2f} ms | {r['sb3_sample_128_s'] * 1e3:.2f} ms | |"]
+    e = report["env"]
+    lines += ["", "### Environment (cartpole, action repeat 8, 100 px, standard render)", "",
+              "| DMCPixels | raw dm-control step x8 + render | overhead |", "| --- | --- | --- |",
+              f"| {e['ours_s_per_agent_step'] * 1e3:.2f} ms | {e['raw_s_per_agent_step'] * 1e3:.2f} ms | {e['overhead'] * 100:+.1f}% |"]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and horizons (a smoke run)")
+    args = parser.parse_args()
+    repeats = 3 if args.quick else args.repeats
+    horizons = [5, 64] if args.quick else [5, 16, 32, 64, 128, 256, 512]
+    OUT.mkdir(exist_ok=True)
+    report = {
+        "date": str(date.today()),
+        "machine": f"{platform.processor() or platform.machine()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
+        "command": "python zoo_scripts/benchmark_compute.py" + (" --quick" if args.quick else f" --repeats {repeats}"),
+        "gradient_step": bench_gradient_steps(repeats),
+        "prediction": bench_prediction(repeats, horizons),
+        "replay": bench_replay(repeats),
+        "env": bench_env(20 if args.quick else 60),
+    }
+    (OUT / "compute.json").write_text(json.dumps(report, indent=1))
+    (OUT / "compute.md").write_text(markdown(report))
+    plot_prediction(report["prediction"])
+    print(markdown(report))
+
+
+if __name__ == "__main__":
+    main()
