@@ -1,0 +1,309 @@
+"""The paper's experiments, each one command, built on the zoo's train command.
+
+    python zoo_scripts/experiments.py sample-efficiency --env cartpole-swingup --seeds 0 1 2
+    python zoo_scripts/experiments.py eigenspectrum
+    python zoo_scripts/experiments.py init-ablation --seeds 0 1
+    python zoo_scripts/experiments.py robustness --episodes 10
+    python zoo_scripts/experiments.py report
+
+Each writes JSON and PNG under benchmarks/ and ``report`` rebuilds BENCHMARKS.md from them.
+Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (the zoo's log folders, with
+evaluations.npz); a finished run is reused, never retrained, so a command can be re-run
+after an interruption and only missing runs train.
+
+Variants (all on the same frames, budget and evaluation): ``robokoop`` (spectral Koopman +
+LQR), ``dense`` (To-KPM-like dense Koopman, everything else equal), ``contrastive``
+(CURL-like: SAC on the same encoder, MLP actor, no prediction loss), ``sac`` (SB3 SAC
+CnnPolicy on the crop-sized frames), and for the ablation ``init-<mu>-<omega>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+BENCH = ROOT / "benchmarks"
+RUNS = BENCH / "runs"
+ACTION_REPEAT = {"cartpole-swingup": 8, "reacher-easy": 4, "reacher-hard": 4, "walker-walk": 2, "ball_in_cup-catch": 4,
+                 "cheetah-run": 4}
+#: The paper's table "Performance comparison at 100K and 500K steps" (environment steps).
+PAPER_100K = {
+    "cartpole-swingup": {"RoboKoop (paper)": 864, "CURL (paper)": 547, "To-KPM (paper)": 797, "SAC state (paper)": 812},
+    "reacher-easy": {"RoboKoop (paper)": 679, "CURL (paper)": 460, "To-KPM (paper)": 238},
+    "walker-walk": {"RoboKoop (paper)": 640, "CURL (paper)": 482, "To-KPM (paper)": 414},
+    "cheetah-run": {"RoboKoop (paper)": 305, "CURL (paper)": 266, "To-KPM (paper)": 14},
+    "ball_in_cup-catch": {"RoboKoop (paper)": 940, "CURL (paper)": 741, "To-KPM (paper)": 841},
+}
+VARIANTS = {
+    "robokoop": {},
+    "dense": {"policy": {"dynamics": "dense"}},
+    "contrastive": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0}},
+}
+INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega}}
+                 for mu in ("constant", "learnable") for omega in ("increasing", "random")}
+
+
+def env_id(task: str) -> str:
+    return f"RoboKoop/{task}-v0"
+
+
+def _load_entry(config: Path, task: str) -> dict:
+    with open(config) as f:
+        return copy.deepcopy(yaml.safe_load(f)[env_id(task)])
+
+
+def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tuple[str, Path]:
+    """Write the YAML of one variant (derived from hyperparams/) and return (algo, path)."""
+    base = ROOT / "hyperparams" / ("robokoop_cpu.yml" if profile == "cpu" else "robokoop.yml")
+    entry = _load_entry(base, task)
+    if variant == "sac":
+        algo, sac = "sac", _load_entry(ROOT / "hyperparams" / "sac.yml", task)
+        crop = 64 if profile == "cpu" else 84
+        sac.update(env_kwargs={"height": crop, "width": crop}, batch_size=entry["batch_size"])
+        entry = sac
+    else:
+        algo = "robokoop"
+        spec = {**VARIANTS, **INIT_VARIANTS}[variant]
+        if spec.get("policy"):
+            extra = ", ".join(f"{k}={v!r}" for k, v in spec["policy"].items())
+            entry["policy_kwargs"] = entry["policy_kwargs"].rstrip()[:-1] + f", {extra})"
+        if spec.get("callback"):
+            entry["callback"] = [{"sb3_robokoop.callbacks.AuxiliaryLossCallback": spec["callback"]}]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{variant}_{task}_{profile}.yml"
+    path.write_text(yaml.safe_dump({env_id(task): entry}, sort_keys=True))
+    return algo, path
+
+
+def run_dir(experiment: str, variant: str, seed: int) -> Path:
+    return RUNS / experiment / variant / f"seed{seed}"
+
+
+def evaluations(experiment: str, variant: str, seed: int) -> Path | None:
+    found = sorted(run_dir(experiment, variant, seed).glob("*/*/evaluations.npz"))
+    return found[-1] if found else None
+
+
+def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, profile: str, eval_every_env_steps: int,
+          eval_episodes: int) -> None:
+    """Train one run through the zoo unless it already finished."""
+    repeat = ACTION_REPEAT[task]
+    agent_steps = env_steps // repeat
+    done = evaluations(experiment, variant, seed)
+    if done is not None and np.load(done)["timesteps"].max() >= agent_steps:
+        print(f"[skip] {experiment}/{variant}/seed{seed}: finished")
+        return
+    algo, config = variant_config(variant, task, profile, RUNS / experiment / "configs")
+    log = run_dir(experiment, variant, seed)
+    log.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", algo, "--env", env_id(task), "-conf", str(config),
+           "-n", str(agent_steps), "--seed", str(seed), "-f", str(log), "--eval-freq", str(eval_every_env_steps // repeat),
+           "--eval-episodes", str(eval_episodes), "-tb", str(log / "tb")]
+    print("[train]", " ".join(cmd), flush=True)
+    with open(log / "train.log", "w") as out:
+        subprocess.run(cmd, check=True, stdout=out, stderr=subprocess.STDOUT)
+
+
+def iqm(values: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50% of the values."""
+    values = np.sort(np.asarray(values).ravel())
+    lo, hi = int(np.floor(0.25 * len(values))), int(np.ceil(0.75 * len(values)))
+    return float(values[lo:hi].mean())
+
+
+def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -> dict:
+    """Learning curves and final scores of every finished (or partial) run."""
+    repeat, out = ACTION_REPEAT[task], {}
+    for variant in variants:
+        curves, finals, seeds_found, episodes = [], [], [], []
+        for seed in seeds:
+            path = evaluations(experiment, variant, seed)
+            if path is None:
+                continue
+            data = np.load(path)
+            curves.append({"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()})
+            finals.append(float(data["results"][-1].mean()))
+            episodes.extend(data["results"][-1].tolist())
+            seeds_found.append(seed)
+        if seeds_found:
+            out[variant] = {"seeds": seeds_found, "curves": curves, "final_mean": float(np.mean(finals)),
+                            "final_std": float(np.std(finals)), "final_iqm": iqm(episodes),
+                            "final_env_steps": [c["env_steps"][-1] for c in curves]}
+    return out
+
+
+def plot_curves(results: dict, task: str, path: Path, title: str) -> None:
+    from sb3_robokoop.plots import curves_figure
+
+    curves = {}
+    for variant, row in results.items():
+        length = min(len(c["mean_return"]) for c in row["curves"])
+        x = np.array(row["curves"][0]["env_steps"][:length])
+        y = np.array([c["mean_return"][:length] for c in row["curves"]])
+        curves[variant] = (x, y)
+    fig = curves_figure(curves, "environment steps", "evaluation return (10 episodes)", title, PAPER_100K.get(task))
+    fig.savefig(path, dpi=110)
+
+
+def cmd_sample_efficiency(args, experiment="sample_efficiency", variants=None) -> None:
+    variants = variants or args.variants
+    for seed in args.seeds:
+        for variant in variants:
+            train(experiment, variant, args.env, seed, args.env_steps, args.profile, args.eval_every, args.eval_episodes)
+            summarise(experiment, variants, args)  # publish after every finished run
+
+
+def summarise(experiment: str, variants: list[str], args) -> None:
+    results = collect(experiment, variants, args.seeds, args.env)
+    report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
+              "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
+              "paper_100k": PAPER_100K.get(args.env, {})}
+    (BENCH / f"{experiment}_{args.env}.json").write_text(json.dumps(report, indent=1))
+    if results:
+        plot_curves(results, args.env, BENCH / f"{experiment}_{args.env}.png", f"{args.env}: {experiment.replace('_', ' ')}")
+
+
+def cmd_init_ablation(args) -> None:
+    cmd_sample_efficiency(args, experiment="init_ablation", variants=list(INIT_VARIANTS))
+
+
+def final_model(experiment: str, variant: str, seed: int) -> Path | None:
+    found = sorted(run_dir(experiment, variant, seed).glob("*/*/RoboKoop-*.zip")) or sorted(
+        run_dir(experiment, variant, seed).glob("*/*/*.zip"))
+    finals = [p for p in found if p.name != "best_model.zip"]
+    return finals[-1] if finals else None
+
+
+def cmd_eigenspectrum(args) -> None:
+    from sb3_robokoop import RoboKoop
+    from sb3_robokoop.plots import eigenvalue_figure
+
+    eigen, summary = {}, {}
+    for variant in ("robokoop", "dense"):
+        for seed in args.seeds:
+            path = final_model("sample_efficiency", variant, seed)
+            if path is None:
+                continue
+            values = RoboKoop.load(path, device="cpu").policy.actor.dynamics.discrete_eigenvalues()
+            if variant == "robokoop":
+                values = np.concatenate([values, values.conj()])  # one eigenvalue per complex mode, and its conjugate
+            eigen[f"{variant} seed {seed}"] = values
+            summary[f"{variant} seed {seed}"] = {"n": len(values), "mean_real": float(values.real.mean()),
+                                                 "fraction_negative_real": float((values.real < 0).mean()),
+                                                 "max_abs": float(np.abs(values).max()), "model": str(path.relative_to(ROOT))}
+    if not eigen:
+        print("no trained robokoop/dense models under benchmarks/runs/sample_efficiency yet")
+        return
+    eigenvalue_figure(eigen, title="learned discrete Koopman eigenvalues").savefig(BENCH / "eigenspectrum.png", dpi=110)
+    (BENCH / "eigenspectrum.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps(summary, indent=1))
+
+
+PERTURBATIONS = {
+    "gaussian_noise_std": [0.0, 0.05, 0.1, 0.2, 0.3],
+    "rain_density": ["none", "low", "medium", "high"],
+    "camera_jerk": ["none", "low", "medium", "high"],
+    "external_force_p": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25],
+}
+
+
+def perturbed_env(task: str, kind: str, level, size: int, seed: int):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    from sb3_robokoop.envs import CameraJerk, ExternalForce, GaussianPixelNoise, Rain, make_dmc
+
+    def wrap(env):
+        if kind == "gaussian_noise_std" and level > 0:
+            return GaussianPixelNoise(env, std=level)
+        if kind == "rain_density" and level != "none":
+            return Rain(env, density=level)
+        if kind == "camera_jerk" and level != "none":
+            return CameraJerk(env, level=level)
+        if kind == "external_force_p" and level > 0:
+            return ExternalForce(env, p=level)
+        return env
+
+    return VecFrameStack(make_vec_env(lambda: make_dmc(task, height=size, width=size), n_envs=1, seed=seed, wrapper_class=wrap), 3)
+
+
+def cmd_robustness(args) -> None:
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from sb3_robokoop import RoboKoop
+
+    results: dict = {kind: {} for kind in PERTURBATIONS}
+    for variant in args.variants:
+        for seed in args.seeds:
+            path = final_model("sample_efficiency", variant, seed)
+            if path is None:
+                continue
+            model = (SAC if variant == "sac" else RoboKoop).load(path, device="cpu")
+            size = model.observation_space.shape[-1]
+            for kind, levels in PERTURBATIONS.items():
+                scores = []
+                for level in levels:
+                    env = perturbed_env(args.env, kind, level, size, seed=1000 + seed)
+                    mean, _ = evaluate_policy(model, env, n_eval_episodes=args.episodes, deterministic=True)
+                    scores.append(float(mean))
+                    env.close()
+                results[kind].setdefault(variant, []).append(scores)
+                print(variant, seed, kind, scores, flush=True)
+    (BENCH / f"robustness_{args.env}.json").write_text(json.dumps({"levels": PERTURBATIONS, "results": results,
+                                                                    "episodes": args.episodes}, indent=1))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(PERTURBATIONS), figsize=(4 * len(PERTURBATIONS), 3.6))
+    for ax, (kind, levels) in zip(axes, PERTURBATIONS.items()):
+        for variant, runs in results[kind].items():
+            runs = np.array(runs)
+            ax.errorbar(range(len(levels)), runs.mean(0), yerr=runs.std(0) if len(runs) > 1 else None, marker="o",
+                        label=f"{variant} ({len(runs)} seed{'s' if len(runs) > 1 else ''})", capsize=3)
+        ax.set_xticks(range(len(levels)), [str(v) for v in levels])
+        ax.set(title=kind.replace("_", " "), ylabel="return", xlabel="level")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(BENCH / f"robustness_{args.env}.png", dpi=110)
+
+
+def cmd_report(args) -> None:
+    from zoo_scripts.benchmarks_md import write_benchmarks_md
+
+    write_benchmarks_md()
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in ("sample-efficiency", "init-ablation", "eigenspectrum", "robustness", "report"):
+        p = sub.add_parser(name)
+        p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
+        p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+        p.add_argument("--variants", nargs="+", default=["robokoop", "dense", "contrastive", "sac"],
+                       choices=["robokoop", "dense", "contrastive", "sac"])
+        p.add_argument("--profile", default="cpu", choices=["cpu", "paper"])
+        p.add_argument("--env-steps", type=int, default=100_000, help="budget in environment steps (after action repeat)")
+        p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
+        p.add_argument("--eval-episodes", type=int, default=10)
+        p.add_argument("--episodes", type=int, default=10, help="robustness: episodes per perturbation level")
+    args = parser.parse_args(argv)
+    {"sample-efficiency": cmd_sample_efficiency, "init-ablation": cmd_init_ablation, "eigenspectrum": cmd_eigenspectrum,
+     "robustness": cmd_robustness, "report": cmd_report}[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    main()
