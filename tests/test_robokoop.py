@@ -264,3 +264,11 @@ def test_cached_inference_gains_follow_every_parameter_change():
         assert not th.equal(actor.lqr_gains()[1], changed[1])
     fresh = actor.lqr.gains(*actor.dynamics.linear_system(), actor.goal())
     th.testing.assert_close(actor.lqr_gains()[0].detach(), fresh[0].detach())
+
+
+def test_eigenspectrum_callback_writes_a_picture(tmp_path):
+    from sb3_robokoop.callbacks import EigenspectrumCallback
+
+    model = small_model()
+    model.learn(60, callback=EigenspectrumCallback(log_freq=30, save_path=str(tmp_path)))
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == ["eigenvalues_30.png", "eigenvalues_60.png"]

@@ -128,3 +128,40 @@ def test_unknown_env_and_bad_hyperparameter(tmp_path):
     out = subprocess.run([str(rl_zoo3), "train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "-params",
                           "not_a_param:3"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert out.returncode != 0 and "not_a_param" in (out.stdout + out.stderr)
+
+
+def test_repository_scripts_and_video_recording(trained):
+    work, _ = trained
+    out = subprocess.run([sys.executable, str(ROOT / "zoo_scripts" / "enjoy.py"), "--algo", "robokoop", "--env", ENV_ID, "-f", "logs",
+                          "-n", "20", "--no-render"], cwd=work, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    out = subprocess.run([sys.executable, "-m", "rl_zoo3.record_video", "--algo", "robokoop", "--env", ENV_ID, "-f", "logs",
+                          "-n", "20", "-o", "videos"], cwd=work, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert list((work / "videos").glob("*.mp4"))
+
+
+def test_sac_baseline_config_runs_through_the_same_command(tmp_path):
+    import yaml
+
+    with open(ROOT / "hyperparams" / "sac.yml") as f:
+        entry = yaml.safe_load(f)[ENV_ID]
+    entry.update(n_timesteps=60, buffer_size=200, learning_starts=40, batch_size=8, env_kwargs={"height": 40, "width": 40},
+                 policy_kwargs="dict(net_arch=[32])")
+    (tmp_path / "sac.yml").write_text(yaml.safe_dump({ENV_ID: entry}))
+    _zoo("train", "--algo", "sac", "--env", ENV_ID, "-conf", "sac.yml", cwd=tmp_path)
+    assert list((tmp_path / "logs" / "sac").glob("*/RoboKoop-cartpole-swingup-v0.zip"))
+
+
+def test_sampler_merges_policy_kwargs_and_converts_trials():
+    import optuna
+
+    from sb3_robokoop import zoo
+
+    zoo._STATE["policy_kwargs"] = {"features_extractor_kwargs": {"crop_size": 36}}
+    trial = optuna.trial.FixedTrial({"learning_rate": 1e-3, "tau": 0.01, "encoder_tau": 0.05, "koopman_horizon": 4,
+                                     "koopman_coef": 0.1, "lqr_horizon": 7, "init_strategy": "learnable-random"})
+    params = zoo.sample_robokoop_params(trial, 1, 1, {})
+    assert params["policy_kwargs"] == {"features_extractor_kwargs": {"crop_size": 36}, "lqr_horizon": 7, "mu_init": "learnable",
+                                       "omega_init": "random"}
+    assert params["koopman_horizon"] == 4 and "init_strategy" not in params
