@@ -69,10 +69,16 @@ def register_with_zoo() -> None:
 
     try:
         from rl_zoo3 import hyperparams_opt, utils
-        from rl_zoo3.exp_manager import ExperimentManager
     except ImportError:
         return
     utils.ALGOS["robokoop"] = RoboKoop
     hyperparams_opt.HYPERPARAMS_SAMPLER["robokoop"] = sample_robokoop_params
     hyperparams_opt.HYPERPARAMS_CONVERTER["robokoop"] = convert_robokoop_params
+    try:
+        from rl_zoo3.exp_manager import ExperimentManager
+    except ImportError:
+        # Imported from inside rl_zoo3.exp_manager itself (e.g. by rl_zoo3.record_video, which imports the
+        # experiment manager first): the class does not exist yet. Only training needs the patch, and the
+        # zoo's training entry points import rl_zoo3.import_envs (and so this hook) before the manager.
+        return
     _patch_experiment_manager(ExperimentManager)

@@ -26,18 +26,21 @@ def _resume_cmd(ckpt, total):
 
 def test_kill_9_then_resume_reaches_the_total(tmp_path):
     ckpt = tmp_path / "ckpt"
-    proc = subprocess.Popen(_resume_cmd(ckpt, 600), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    log = open(tmp_path / "first_run.log", "w")  # a file, not a pipe: nothing blocks the child
+    proc = subprocess.Popen(_resume_cmd(ckpt, 600), cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
     manifest = ckpt / "latest.json"
-    deadline = time.time() + 300
-    while time.time() < deadline:
+    deadline = time.time() + 900  # generous: a loaded machine trains slowly, and no time is asserted
+    while time.time() < deadline and proc.poll() is None:
         if manifest.exists() and json.loads(manifest.read_text())["num_timesteps"] >= 200:
             break
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    log.close()
+    assert manifest.exists(), (tmp_path / "first_run.log").read_text()[-2000:]
     killed_at = json.loads(manifest.read_text())["num_timesteps"]
     assert 200 <= killed_at < 600
-    out = subprocess.run(_resume_cmd(ckpt, 600), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    out = subprocess.run(_resume_cmd(ckpt, 600), cwd=ROOT, capture_output=True, text=True, timeout=1800)
     assert out.returncode == 0, out.stderr[-2000:]
     resumed_from = int(out.stdout.split("Resuming from ")[1].split()[0])
     assert resumed_from == killed_at  # at most one checkpoint interval (100 steps) of experience was lost

@@ -136,7 +136,7 @@ def test_repository_scripts_and_video_recording(trained):
                           "-n", "20", "--no-render"], cwd=work, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     out = subprocess.run([sys.executable, "-m", "rl_zoo3.record_video", "--algo", "robokoop", "--env", ENV_ID, "-f", "logs",
-                          "-n", "20", "-o", "videos"], cwd=work, capture_output=True, text=True, timeout=300)
+                          "-n", "20", "-o", "videos", "--env-kwargs", "height:40", "width:40", "fast_render:True"], cwd=work, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert list((work / "videos").glob("*.mp4"))
 
