@@ -1,6 +1,5 @@
 # RoboKoop CPU profile: the paper's method and hyperparameters, sized for a laptop CPU.
 # Changes from hyperparams/robokoop.yml: 72 px frames cropped to 64, batch 64, bf16 autocast,
-# the 5-step prediction loss on a quarter of the batch (prediction_batch_fraction),
 # and channels_last convolutions. n_timesteps counts agent steps (see robokoop.yml).
 
 default: &cpu
@@ -20,7 +19,6 @@ default: &cpu
   koopman_horizon: 5
   koopman_coef: 0.1
   bf16: true
-  prediction_batch_fraction: 0.25
   policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=256, crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True), lqr_horizon=5)"
 
 RoboKoop/cartpole-swingup-v0:

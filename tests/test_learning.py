@@ -36,10 +36,10 @@ def _learn(**kwargs):
 @pytest.mark.slow
 def test_robokoop_reaches_80_percent_of_the_true_state_lqr():
     target = lqr_return()
-    assert _learn() >= 0.8 * target
+    assert _learn(prediction_batch_fraction=1.0) >= 0.8 * target
 
 
 @pytest.mark.slow
 def test_cpu_profile_still_learns_the_linear_env():
     target = lqr_return()
-    assert _learn(bf16=True, prediction_batch_fraction=0.25) >= 0.8 * target
+    assert _learn(bf16=True) >= 0.8 * target  # the CPU profile: bf16, prediction on a quarter of the batch

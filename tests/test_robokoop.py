@@ -67,7 +67,7 @@ def test_critic_and_auxiliary_losses_train_the_encoder():
 
 
 def test_each_image_is_encoded_once_per_gradient_step():
-    model = small_model()
+    model = small_model(prediction_batch_fraction=1.0)
     model.learn(60)
     counts = {"query": 0, "key": 0}
     hooks = [model.policy.encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("query", counts["query"] + len(o))),

@@ -135,8 +135,10 @@ def test_repository_scripts_and_video_recording(trained):
     out = subprocess.run([sys.executable, str(ROOT / "zoo_scripts" / "enjoy.py"), "--algo", "robokoop", "--env", ENV_ID, "-f", "logs",
                           "-n", "20", "--no-render"], cwd=work, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
+    # the zoo's record_video does not read the YAML env_kwargs: they are repeated on its command line
     out = subprocess.run([sys.executable, "-m", "rl_zoo3.record_video", "--algo", "robokoop", "--env", ENV_ID, "-f", "logs",
-                          "-n", "20", "-o", "videos", "--env-kwargs", "height:40", "width:40", "fast_render:True"], cwd=work, capture_output=True, text=True, timeout=300)
+                          "-n", "20", "-o", "videos", "--env-kwargs", "height:40", "width:40", "fast_render:True"],
+                         cwd=work, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert list((work / "videos").glob("*.mp4"))
 

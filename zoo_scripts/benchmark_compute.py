@@ -41,7 +41,8 @@ from sb3_robokoop.koopman import DenseKoopman, SpectralKoopman
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
 CONFIGS = {
-    "paper (100->84 px, batch 128, fp32)": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0),
+    "paper (100->84 px, batch 128, fp32)": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=0.25),
+    "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0),
     "CPU profile (72->64 px, batch 64, bf16)": dict(size=72, crop=64, batch=64, bf16=True, channels_last=True, fraction=0.25),
 }
 
@@ -181,6 +182,8 @@ class TransformerDynamics(nn.Module):
 def prediction_macs(model: str, tau: int, n: int, m: int) -> float:
     """Multiply-accumulates of one tau-step rollout per sample (a complex MAC = 4 real)."""
     d = 2 * n
+    if model == "spectral (cumsum, default)":
+        return 4 * (tau * n * m + 3 * tau * n)
     if model == "spectral (Vandermonde)":
         return 4 * (tau * n * m + 2 * tau * n + tau * tau * n / 2)
     if model == "spectral (FFT)":
@@ -200,6 +203,7 @@ def prediction_macs(model: str, tau: int, n: int, m: int) -> float:
 def bench_prediction(repeats: int, horizons: list[int], n: int = 128, m: int = 6, batch: int = 128) -> dict:
     th.manual_seed(0)
     models = {
+        "spectral (cumsum, default)": SpectralKoopman(n, m, rollout="cumsum"),
         "spectral (Vandermonde)": SpectralKoopman(n, m, rollout="vandermonde"),
         "spectral (FFT)": SpectralKoopman(n, m, rollout="fft"),
         "dense Koopman": DenseKoopman(n, m),

@@ -69,8 +69,9 @@ class RoboKoop(SAC):
     :param alpha_lr: temperature learning rate (1e-4); :param alpha_beta: its Adam beta1 (0.5).
     :param actor_update_freq: gradient steps per actor update (1).
     :param prediction_batch_fraction: share of the batch that gets the H-step prediction
-        loss (1.0). Its targets o_{t+2..t+H} are the only extra images a step encodes; the CPU
-        profile uses 0.25.
+        loss (0.25). Its targets o_{t+2..t+H} are the only images a step encodes beyond what a
+        CURL step needs; a quarter keeps the step no dearer than CURL's (BENCHMARKS.md). 1.0
+        predicts from every sample.
     :param bf16: run encoders and critics under bfloat16 autocast (the CPU profile).
     :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
     """
@@ -103,7 +104,7 @@ class RoboKoop(SAC):
         alpha_lr: float = 1e-4,
         alpha_beta: float = 0.5,
         actor_update_freq: int = 1,
-        prediction_batch_fraction: float = 1.0,
+        prediction_batch_fraction: float = 0.25,
         bf16: bool = False,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
@@ -203,6 +204,12 @@ class RoboKoop(SAC):
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
         return [*state_dicts, "policy.koopman_optimizer"], tensors
+
+    def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4, tb_log_name: str = "RoboKoop",
+              reset_num_timesteps: bool = True, progress_bar: bool = False):
+        """SAC's ``learn``, with the auxiliary-loss callback installed (see ``_init_callback``) and RoboKoop's TensorBoard name."""
+        return super().learn(total_timesteps, callback=callback, log_interval=log_interval, tb_log_name=tb_log_name,
+                             reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar)
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
         """Install the default ``AuxiliaryLossCallback`` unless the caller passed one."""
