@@ -154,10 +154,11 @@ def test_eigenvalue_bounds_hold_after_optimizer_steps(mu_init):
     for sign in (1.0, -1.0):
         for _ in range(50):
             opt.zero_grad()
-            (sign * model.mu.sum() * 1e3 + model.omega.sum()).backward()
+            (sign * (model.mu.sum() * 1e3 + model.dt * 1e3) + model.omega.sum()).backward()
             opt.step()
             mu = model.mu.detach()
             assert float(mu.min()) >= -0.5 and float(mu.max()) <= -0.01
+            assert 1 / 6 / 2 <= float(model.dt) <= 2 / 6  # dt_init = 1/n with n = 6, range 2
     if mu_init == "constant":
         th.testing.assert_close(model.mu, th.full((6,), -0.2))
 
@@ -178,6 +179,8 @@ def test_riccati_finite_for_every_init_and_extreme_costs(mu_init, omega_init, sc
 def test_bad_inputs_name_the_parameter():
     with pytest.raises(ValueError, match="mu_init"):
         SpectralKoopman(4, 1, mu_init="free")
+    with pytest.raises(ValueError, match="dt_range"):
+        SpectralKoopman(4, 1, dt_range=1.0)
     with pytest.raises(ValueError, match="omega_init"):
         SpectralKoopman(4, 1, omega_init="sorted")
     with pytest.raises(ValueError, match="lqr_horizon"):

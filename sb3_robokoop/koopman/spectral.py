@@ -66,6 +66,9 @@ class SpectralKoopman(nn.Module):
     :param mu_bounds: interval kept for the real parts, default [-0.5, -0.01].
     :param dt_init: initial zero-order-hold step; ``None`` means 1/n, which spreads the
         discrete angles omega_j*dt evenly over (0, pi] (see the README).
+    :param dt_range: the learnable dt stays within ``[dt_init / dt_range, dt_init * dt_range]``
+        (a sigmoid in log space). Unbounded, dt collapsed from 1/128 to 1e-4 in 100k steps of
+        cartpole, which folds every eigenvalue onto 1 (BENCHMARKS.md); default 2.
     :param rollout: ``"cumsum"``, ``"vandermonde"`` (Toeplitz product), ``"fft"``, or ``"auto"``
         (cumsum while its rescaling stays well conditioned, else FFT beyond ``fft_threshold``
         steps and Toeplitz below).
@@ -80,6 +83,7 @@ class SpectralKoopman(nn.Module):
         mu_value: float = -0.2,
         mu_bounds: tuple[float, float] = (-0.5, -0.01),
         dt_init: float | None = None,
+        dt_range: float = 2.0,
         rollout: str = "auto",
         fft_threshold: int = 32,
     ) -> None:
@@ -95,6 +99,8 @@ class SpectralKoopman(nn.Module):
             raise ValueError(f"mu_value must lie strictly inside mu_bounds with mu_bounds < 0, got {mu_value!r}, {mu_bounds!r}")
         if dt_init is not None and not dt_init > 0:
             raise ValueError(f"dt_init must be positive, got {dt_init!r}")
+        if not dt_range > 1.0:
+            raise ValueError(f"dt_range must be > 1, got {dt_range!r}")
         self.n_modes, self.action_dim = n_modes, action_dim
         self.mu_init, self.omega_init, self.rollout_method, self.fft_threshold = mu_init, omega_init, rollout, fft_threshold
         self.mu_bounds = (float(low), float(high))
@@ -108,7 +114,9 @@ class SpectralKoopman(nn.Module):
         else:
             omega = th.sort(th.rand(n_modes) * n_modes * math.pi).values
         self.omega = nn.Parameter(omega)
-        self.log_dt = nn.Parameter(th.tensor(math.log(dt_init if dt_init is not None else 1.0 / n_modes)))
+        self.log_dt_init = math.log(dt_init if dt_init is not None else 1.0 / n_modes)
+        self.log_dt_range = math.log(dt_range)
+        self.raw_dt = nn.Parameter(th.tensor(0.0))  # sigmoid(0) = 1/2: dt starts at dt_init, the centre of its range
         # Control embedding L: R^m -> C^n, as real and imaginary weights (CURL-style uniform init).
         bound = 1.0 / math.sqrt(action_dim)
         self.control_real = nn.Parameter(th.empty(n_modes, action_dim).uniform_(-bound, bound))
@@ -121,7 +129,7 @@ class SpectralKoopman(nn.Module):
 
     @property
     def dt(self) -> th.Tensor:
-        return self.log_dt.exp()
+        return th.exp(self.log_dt_init + self.log_dt_range * (2 * th.sigmoid(self.raw_dt) - 1))
 
     def continuous_eigenvalues(self) -> th.Tensor:
         return th.complex(self.mu, self.omega)
