@@ -28,10 +28,14 @@ def _experiment_section(path: Path) -> str:
              "| variant | seeds finished (planned) | env steps reached | final return mean ± std over seeds | IQM (pooled episodes) |",
              "| --- | --- | --- | --- | --- |"]
     for variant, row in results.items():
+        if len(row["seeds"]) > 1:
+            score = f"{row['final_mean']:.1f} ± {row['final_std']:.1f}"
+        else:  # no spread over seeds from one seed: give the spread over its evaluation episodes instead
+            score = f"{row['final_mean']:.1f} (one seed; ± {row['final_episode_std']:.1f} over its episodes)"
         lines.append(f"| {variant} | {len(row['seeds'])} ({len(data['seeds_planned'])}) | {', '.join(map(str, row['final_env_steps']))}"
-                     f" | {row['final_mean']:.1f} ± {row['final_std']:.1f} | {row['final_iqm']:.1f} |")
-    for label, value in data.get("paper_100k", {}).items():
-        lines.append(f"| {label}, 100k env steps, 84 px | (published) | 100000 | {value} | |")
+                     f" | {score} | {row['final_iqm']:.1f} |")
+    for label, (mean, std) in data.get("paper_100k", {}).items():
+        lines.append(f"| {label}, 100k env steps, 84 px | (published) | 100000 | {mean} ± {std} | |")
     png = path.with_suffix(".png")
     if png.exists():
         lines += ["", f"![{name}](benchmarks/{png.name})"]

@@ -4,6 +4,7 @@
     python zoo_scripts/experiments.py eigenspectrum
     python zoo_scripts/experiments.py init-ablation --seeds 0 1
     python zoo_scripts/experiments.py robustness --episodes 10
+    python zoo_scripts/experiments.py summary     # publish the runs finished so far (also after each run)
     python zoo_scripts/experiments.py report
 
 Each writes JSON and PNG under benchmarks/ and ``report`` rebuilds BENCHMARKS.md from them.
@@ -36,11 +37,12 @@ ACTION_REPEAT = {"cartpole-swingup": 8, "reacher-easy": 4, "reacher-hard": 4, "w
                  "cheetah-run": 4}
 #: The paper's table "Performance comparison at 100K and 500K steps" (environment steps).
 PAPER_100K = {
-    "cartpole-swingup": {"RoboKoop (paper)": 864, "CURL (paper)": 547, "To-KPM (paper)": 797, "SAC state (paper)": 812},
-    "reacher-easy": {"RoboKoop (paper)": 679, "CURL (paper)": 460, "To-KPM (paper)": 238},
-    "walker-walk": {"RoboKoop (paper)": 640, "CURL (paper)": 482, "To-KPM (paper)": 414},
-    "cheetah-run": {"RoboKoop (paper)": 305, "CURL (paper)": 266, "To-KPM (paper)": 14},
-    "ball_in_cup-catch": {"RoboKoop (paper)": 940, "CURL (paper)": 741, "To-KPM (paper)": 841},
+    "cartpole-swingup": {"RoboKoop (paper)": (864, 4.2), "CURL (paper)": (547, 73), "To-KPM (paper)": (797, 35),
+                         "SAC state (paper)": (812, 45)},
+    "reacher-easy": {"RoboKoop (paper)": (679, 300), "CURL (paper)": (460, 65), "To-KPM (paper)": (238, 352)},
+    "walker-walk": {"RoboKoop (paper)": (640, 34), "CURL (paper)": (482, 28), "To-KPM (paper)": (414, 216)},
+    "cheetah-run": {"RoboKoop (paper)": (305, 7.3), "CURL (paper)": (266, 27), "To-KPM (paper)": (14, 6)},
+    "ball_in_cup-catch": {"RoboKoop (paper)": (940, 36), "CURL (paper)": (741, 102), "To-KPM (paper)": (841, 167)},
 }
 VARIANTS = {
     "robokoop": {},
@@ -123,7 +125,7 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
     """Learning curves and final scores of every finished (or partial) run."""
     repeat, out = ACTION_REPEAT[task], {}
     for variant in variants:
-        curves, finals, seeds_found, episodes = [], [], [], []
+        curves, finals, seeds_found, episodes, episode_stds = [], [], [], [], []
         for seed in seeds:
             path = evaluations(experiment, variant, seed)
             if path is None:
@@ -132,10 +134,12 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
             curves.append({"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()})
             finals.append(float(data["results"][-1].mean()))
             episodes.extend(data["results"][-1].tolist())
+            episode_stds.append(float(data["results"][-1].std()))
             seeds_found.append(seed)
         if seeds_found:
             out[variant] = {"seeds": seeds_found, "curves": curves, "final_mean": float(np.mean(finals)),
                             "final_std": float(np.std(finals)), "final_iqm": iqm(episodes),
+                            "final_episode_std": float(np.mean(episode_stds)),
                             "final_env_steps": [c["env_steps"][-1] for c in curves]}
     return out
 
@@ -149,7 +153,8 @@ def plot_curves(results: dict, task: str, path: Path, title: str) -> None:
         x = np.array(row["curves"][0]["env_steps"][:length])
         y = np.array([c["mean_return"][:length] for c in row["curves"]])
         curves[variant] = (x, y)
-    fig = curves_figure(curves, "environment steps", "evaluation return (10 episodes)", title, PAPER_100K.get(task))
+    reference = {name: mean for name, (mean, _) in PAPER_100K.get(task, {}).items()}
+    fig = curves_figure(curves, "environment steps", "evaluation return (10 episodes)", title, reference)
     fig.savefig(path, dpi=110)
 
 
@@ -162,7 +167,9 @@ def cmd_sample_efficiency(args, experiment="sample_efficiency", variants=None) -
 
 
 def summarise(experiment: str, variants: list[str], args) -> None:
-    results = collect(experiment, variants, args.seeds, args.env)
+    """Publish every run found under benchmarks/runs/<experiment>/ (planned variants first, then any others)."""
+    found = sorted(p.name for p in (RUNS / experiment).glob("*") if p.is_dir() and p.name != "configs")
+    results = collect(experiment, variants + [v for v in found if v not in variants], args.seeds, args.env)
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper_100k": PAPER_100K.get(args.env, {})}
@@ -288,7 +295,7 @@ def cmd_report(args) -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in ("sample-efficiency", "init-ablation", "eigenspectrum", "robustness", "report"):
+    for name in ("sample-efficiency", "init-ablation", "eigenspectrum", "robustness", "report", "summary"):
         p = sub.add_parser(name)
         p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -301,7 +308,8 @@ def main(argv=None) -> None:
         p.add_argument("--episodes", type=int, default=10, help="robustness: episodes per perturbation level")
     args = parser.parse_args(argv)
     {"sample-efficiency": cmd_sample_efficiency, "init-ablation": cmd_init_ablation, "eigenspectrum": cmd_eigenspectrum,
-     "robustness": cmd_robustness, "report": cmd_report}[args.command](args)
+     "robustness": cmd_robustness, "report": cmd_report,
+     "summary": lambda a: summarise("sample_efficiency", a.variants, a)}[args.command](args)
 
 
 if __name__ == "__main__":

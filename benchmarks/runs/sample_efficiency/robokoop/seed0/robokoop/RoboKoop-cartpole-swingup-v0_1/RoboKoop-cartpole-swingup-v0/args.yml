@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - benchmarks/runs/logs
+    - benchmarks/runs/sample_efficiency/robokoop/seed0
   - - log_interval
     - -1
   - - max_total_trials
@@ -34,7 +34,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - -1
+    - 12500
   - - n_trials
     - 500
   - - no_optim_plots
@@ -62,7 +62,7 @@
   - - study_name
     - null
   - - tensorboard_log
-    - benchmarks/runs/tb
+    - benchmarks/runs/sample_efficiency/robokoop/seed0/tb
   - - track
     - false
   - - trained_agent

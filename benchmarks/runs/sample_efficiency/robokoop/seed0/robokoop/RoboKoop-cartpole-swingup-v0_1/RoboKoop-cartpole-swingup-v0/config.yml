@@ -36,7 +36,5 @@
     - dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=256,
       crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True),
       lqr_horizon=5)
-  - - prediction_batch_fraction
-    - 0.25
   - - tau
     - 0.01
