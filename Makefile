@@ -27,7 +27,7 @@ system-libs:
 		echo "Installing the EGL/Mesa libraries MuJoCo needs for headless rendering"; \
 		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-			libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglfw3 ; \
+			libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 ; \
 	fi
 
 # Train RoboKoop on the default task through the RL Zoo (CPU profile), with a progress bar; the model is saved under logs/.

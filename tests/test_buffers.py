@@ -87,3 +87,14 @@ def test_bad_frame_stack_is_refused():
     env = VecTransposeImage(pixel_env())
     with pytest.raises(ValueError, match="frame_stack"):
         SequenceReplayBuffer(50, env.observation_space, env.action_space, frame_stack=4)
+
+
+def test_replay_buffer_samples_view_matches_the_sequences():
+    env = VecTransposeImage(pixel_env())
+    buffer = SequenceReplayBuffer(200, env.observation_space, env.action_space, device="cpu", frame_stack=3)
+    _, history = _fill(buffer, 30, max_steps=50)
+    np.random.seed(1)
+    samples = buffer.sample(64)
+    pairs = {(obs.tobytes(), next_obs.tobytes()) for obs, next_obs, *_ in history}
+    for obs, next_obs in zip(samples.observations.numpy(), samples.next_observations.numpy()):
+        assert (obs.astype(np.uint8).tobytes(), next_obs.astype(np.uint8).tobytes()) in pairs

@@ -153,7 +153,6 @@ def test_load_continues_training_with_an_env(tmp_path):
     loaded = RoboKoop.load(tmp_path / "m.zip", env=pixel_env(1), device="cpu")
     assert loaded.goal_source == "goal image"
     loaded.learning_starts = 0
-    loaded.load_replay_buffer  # noqa: B018
     loaded.learn(30, reset_num_timesteps=False)
     assert loaded.num_timesteps == 90
 

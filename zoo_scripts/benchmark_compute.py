@@ -141,30 +141,36 @@ def bench_gradient_steps(repeats: int) -> dict:
     return results
 
 
-class MlpDynamics(nn.Module):
+class StepwiseDynamics(nn.Module):
+    """A nonlinear one-step model ``z' = f(z, u)`` rolled out step by step (no parallel form exists)."""
+
+    def step(self, z, u):
+        raise NotImplementedError
+
+    def rollout(self, z, u):
+        out = []
+        for k in range(u.shape[1]):
+            z = self.step(z, u[:, k])
+            out.append(z)
+        return th.stack(out, 1)
+
+
+class MlpDynamics(StepwiseDynamics):
     def __init__(self, dim, m, hidden=1024):
         super().__init__()
         self.net = nn.Sequential(nn.Linear(dim + m, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, dim))
 
-    def rollout(self, z, u):
-        out = []
-        for k in range(u.shape[1]):
-            z = self.net(th.cat([z, u[:, k]], 1))
-            out.append(z)
-        return th.stack(out, 1)
+    def step(self, z, u):
+        return self.net(th.cat([z, u], 1))
 
 
-class GruDynamics(nn.Module):
+class GruDynamics(StepwiseDynamics):
     def __init__(self, dim, m):
         super().__init__()
         self.cell = nn.GRUCell(m, dim)
 
-    def rollout(self, z, u):
-        out = []
-        for k in range(u.shape[1]):
-            z = self.cell(u[:, k], z)
-            out.append(z)
-        return th.stack(out, 1)
+    def step(self, z, u):
+        return self.cell(u, z)
 
 
 class TransformerDynamics(nn.Module):
