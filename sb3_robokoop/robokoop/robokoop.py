@@ -179,7 +179,6 @@ class RoboKoop(SAC):
         super()._setup_model()
         if self.ent_coef_optimizer is not None:
             self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.alpha_lr, betas=(self.alpha_beta, 0.999))
-        self._n_gradient_steps = getattr(self, "_n_gradient_steps", 0)
         if self.env is not None:
             self._set_goal_from_env()
 
@@ -258,7 +257,6 @@ class RoboKoop(SAC):
         for _ in range(gradient_steps):
             for key, value in self._gradient_step(batch_size).items():
                 logs.setdefault(key, []).append(value)
-        self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             self.logger.record(key, float(np.mean(values)))
@@ -293,7 +291,7 @@ class RoboKoop(SAC):
     def _check_finite(self, name: str, value: th.Tensor) -> None:
         if not th.isfinite(value).all():
             raise FloatingPointError(
-                f"RoboKoop: {name} became non-finite ({value.item()}) at gradient step {self._n_gradient_steps} "
+                f"RoboKoop: {name} became non-finite ({value.item()}) at gradient step {self._n_updates} "
                 f"(timestep {self.num_timesteps}); the update was not applied and saved checkpoints are untouched"
             )
 
@@ -361,12 +359,12 @@ class RoboKoop(SAC):
         batch = self.replay_buffer.sample_sequences(batch_size, self.koopman_horizon, env=self._vec_normalize_env)
         goal = self.policy.actor.goal()
         latents, logs = self._critic_and_auxiliary_update(batch, goal)
-        if self._n_gradient_steps % self.actor_update_freq == 0:
+        if self._n_updates % self.actor_update_freq == 0:
             logs.update(self._actor_and_entropy_update(latents, goal))
-        if self._n_gradient_steps % self.target_update_interval == 0:
+        if self._n_updates % self.target_update_interval == 0:
             polyak_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
             polyak_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)
-        self._n_gradient_steps += 1
+        self._n_updates += 1
         return logs
 
     def closed_loop_spectral_radius(self) -> float:
