@@ -16,6 +16,8 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_robokoop.validation import check_int
+
 
 class AuxiliaryLossCallback(BaseCallback):
     """Contrastive and latent-prediction losses for RoboKoop's encoder and Koopman dynamics.
@@ -108,10 +110,7 @@ class AtomicCheckpointCallback(BaseCallback):
 
     def __init__(self, save_freq: int, save_path: str, keep: int = 1, verbose: int = 0) -> None:
         super().__init__(verbose)
-        if isinstance(save_freq, bool) or not isinstance(save_freq, int) or save_freq <= 0:
-            raise ValueError(f"save_freq must be a positive integer, got {save_freq!r}")
-        if keep < 1:
-            raise ValueError(f"keep must be >= 1, got {keep!r}")
+        save_freq, keep = check_int("save_freq", save_freq), check_int("keep", keep)
         self.save_freq, self.save_path, self.keep = save_freq, save_path, keep
 
     def _on_step(self) -> bool:

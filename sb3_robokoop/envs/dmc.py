@@ -16,6 +16,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_robokoop.validation import check_int
+
 #: The paper's six tasks and the benchmark's action repeat for each.
 PAPER_TASKS: dict[str, int] = {
     "cartpole-swingup": 8,
@@ -25,12 +27,6 @@ PAPER_TASKS: dict[str, int] = {
     "ball_in_cup-catch": 4,
     "cheetah-run": 4,
 }
-
-
-def _check_positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 class DMCPixels(gym.Env):
@@ -67,9 +63,9 @@ class DMCPixels(gym.Env):
         if (domain, task) not in suite.ALL_TASKS:
             known = sorted(f"{d}-{t}" for d, t in suite.ALL_TASKS)
             raise ValueError(f"unknown dm-control domain/task {domain!r}/{task!r}; allowed: {', '.join(known)}")
-        self.height = _check_positive_int("height", height)
-        self.width = _check_positive_int("width", width)
-        self.action_repeat = _check_positive_int("action_repeat", action_repeat)
+        self.height = check_int("height", height)
+        self.width = check_int("width", width)
+        self.action_repeat = check_int("action_repeat", action_repeat)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.render_mode = render_mode

@@ -16,6 +16,8 @@ import numpy as np
 import scipy.linalg
 from gymnasium import spaces
 
+from sb3_robokoop.validation import check_int
+
 
 class LinearPointMass(gym.Env):
     """Drive a damped 2-D point mass to the origin from pixels.
@@ -42,17 +44,14 @@ class LinearPointMass(gym.Env):
         observation: str = "pixels",
         render_mode: str | None = "rgb_array",
     ) -> None:
-        if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or image_size < 8:
-            raise ValueError(f"image_size must be an integer >= 8, got {image_size!r}")
-        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps <= 0:
-            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        image_size, max_steps = check_int("image_size", image_size, minimum=8), check_int("max_steps", max_steps)
         if not 0.0 < dt <= 1.0:
             raise ValueError(f"dt must be in (0, 1], got {dt!r}")
         if not 0.0 <= damping < 1.0:
             raise ValueError(f"damping must be in [0, 1), got {damping!r}")
         if observation not in ("pixels", "state"):
             raise ValueError(f"observation must be 'pixels' or 'state', got {observation!r}")
-        self.image_size, self.max_steps, self.observation = int(image_size), int(max_steps), observation
+        self.image_size, self.max_steps, self.observation = image_size, max_steps, observation
         self.render_mode = render_mode
         eye = np.eye(2)
         self.A = np.block([[eye, dt * eye], [np.zeros((2, 2)), (1.0 - damping) * eye]])

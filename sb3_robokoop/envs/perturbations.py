@@ -12,6 +12,8 @@ import gymnasium as gym
 import numpy as np
 from scipy import ndimage
 
+from sb3_robokoop.validation import check_int
+
 
 def structural_similarity(a: np.ndarray, b: np.ndarray, window: int = 7) -> float:
     """Mean SSIM of two ``uint8`` images (Wang et al. 2004, uniform window, per channel)."""
@@ -82,8 +84,7 @@ class Rain(_FramePerturbation):
             density = self.LEVELS[density]
         if not 0.0 <= density <= 0.2:
             raise ValueError(f"density must be in [0, 0.2], got {density!r}")
-        if isinstance(length, bool) or not isinstance(length, (int, np.integer)) or length <= 0:
-            raise ValueError(f"length must be a positive integer, got {length!r}")
+        length = check_int("length", length)
         if not 0.0 < intensity <= 1.0:
             raise ValueError(f"intensity must be in (0, 1], got {intensity!r}")
         super().__init__(env)

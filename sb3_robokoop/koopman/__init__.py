@@ -1,4 +1,4 @@
-"""Koopman latent dynamics (spectral and dense) and the LQR that controls them. Imports nothing else of ours."""
+"""Koopman latent dynamics (spectral and dense) and the LQR that controls them. Imports only sb3_robokoop.validation of ours."""
 
 from sb3_robokoop.koopman.dense import DenseKoopman, DenseOperator
 from sb3_robokoop.koopman.lqr import LQRCost, riccati_gains

@@ -23,6 +23,8 @@ import math
 import torch as th
 from torch import nn
 
+from sb3_robokoop.validation import check_int
+
 LOG_COST_BOUNDS = (math.log(1e-6), math.log(1e6))
 
 
@@ -66,9 +68,7 @@ class LQRCost(nn.Module):
         super().__init__()
         if not (q_init > 0 and r_init > 0):
             raise ValueError(f"q_init and r_init must be positive, got {q_init!r}, {r_init!r}")
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ValueError(f"lqr_horizon must be a positive integer, got {horizon!r}")
-        self.horizon = horizon
+        self.horizon = check_int("lqr_horizon", horizon)
         self.log_q = nn.Parameter(th.full((state_dim,), math.log(q_init)))
         self.log_r = nn.Parameter(th.full((action_dim,), math.log(r_init)))
 

@@ -38,6 +38,7 @@ from stable_baselines3.sac import SAC
 from sb3_robokoop.buffers import SequenceReplayBuffer
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
 from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
+from sb3_robokoop.validation import check_int
 
 
 def _iter_callbacks(callback: BaseCallback):
@@ -115,9 +116,9 @@ class RoboKoop(SAC):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        self._check_positive_int("koopman_horizon", koopman_horizon)
-        self._check_positive_int("actor_update_freq", actor_update_freq)
-        self._check_positive_int("batch_size", batch_size)
+        for name, value in (("koopman_horizon", koopman_horizon), ("actor_update_freq", actor_update_freq),
+                            ("batch_size", batch_size)):
+            check_int(name, value)
         for name, value in (("encoder_tau", encoder_tau), ("tau", tau)):
             if not 0.0 < value <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {value!r}")
@@ -147,11 +148,6 @@ class RoboKoop(SAC):
         )
         if _init_setup_model:
             self._setup_model()
-
-    @staticmethod
-    def _check_positive_int(name: str, value: Any) -> None:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
     # ------------------------------------------------------------------ set-up
     @staticmethod
