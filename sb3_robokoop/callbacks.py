@@ -10,12 +10,16 @@ image is encoded twice.
 
 from __future__ import annotations
 
+import json
+import os
+import pickle
 from typing import Any
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_robokoop.training_state import capture_training_state, restore_training_state
 from sb3_robokoop.validation import check_int
 
 
@@ -85,8 +89,6 @@ class EigenspectrumCallback(BaseCallback):
                                        title=f"step {self.num_timesteps}")
             self.logger.record("koopman/eigenvalues", Figure(figure, close=False), exclude=("stdout", "log", "json", "csv"))
             if self.save_path is not None:
-                import os
-
                 os.makedirs(self.save_path, exist_ok=True)
                 figure.savefig(os.path.join(self.save_path, f"eigenvalues_{self.num_timesteps}.png"), dpi=100)
             import matplotlib.pyplot as plt
@@ -96,60 +98,80 @@ class EigenspectrumCallback(BaseCallback):
 
 
 class AtomicCheckpointCallback(BaseCallback):
-    """Checkpoint model, optimisers, entropy coefficient, replay buffer and counters every ``save_freq`` steps.
+    """Checkpoint everything a run needs to continue exactly, every ``save_freq`` steps.
 
-    Each checkpoint is written under a new name (``step_<n>.zip`` and ``step_<n>_replay_buffer.pkl``),
-    then ``latest.json`` is replaced atomically (``os.replace``) to point at it, and older
-    checkpoints are removed. A crash at any moment leaves ``latest.json`` naming a complete
-    checkpoint. Resume with :func:`load_latest_checkpoint` or ``zoo_scripts/resume.py``.
+    A checkpoint is the model zip (parameters, optimiser states, entropy coefficient, step
+    counters), the replay buffer, and the training state of
+    :func:`sb3_robokoop.training_state.capture_training_state` (random generators, the
+    episode in progress). It is taken once the gradient steps of the due environment step
+    are done (at the start of the next rollout, or at the end of training), so a run resumed
+    from it continues with the very next environment step.
+
+    Each checkpoint is written under new names (``step_<n>.zip``,
+    ``step_<n>_replay_buffer.pkl``, ``step_<n>_state.pkl``), then ``latest.json`` is
+    replaced atomically (``os.replace``) to point at it, and older checkpoints are removed.
+    A crash at any moment leaves ``latest.json`` naming a complete checkpoint. Resume with
+    :func:`load_latest_checkpoint` or ``zoo_scripts/resume.py``.
 
     :param save_freq: environment steps (per env) between checkpoints.
     :param save_path: folder of the checkpoints.
     :param keep: how many complete checkpoints to keep.
+    :param save_at_end: also checkpoint when ``learn`` ends, so re-running a finished run trains nothing.
     """
 
-    def __init__(self, save_freq: int, save_path: str, keep: int = 1, verbose: int = 0) -> None:
+    def __init__(self, save_freq: int, save_path: str, keep: int = 1, save_at_end: bool = True, verbose: int = 0) -> None:
         super().__init__(verbose)
         save_freq, keep = check_int("save_freq", save_freq), check_int("keep", keep)
-        self.save_freq, self.save_path, self.keep = save_freq, save_path, keep
+        self.save_freq, self.save_path, self.keep, self.save_at_end = save_freq, save_path, keep, bool(save_at_end)
+        self._due = False
 
     def _on_step(self) -> bool:
         if self.n_calls % self.save_freq == 0:
-            self.save_checkpoint()
+            self._due = True
         return True
 
-    def save_checkpoint(self) -> str:
-        import json
-        import os
+    def _on_rollout_start(self) -> None:
+        if self._due:
+            self.save_checkpoint()
 
+    def _on_training_end(self) -> None:
+        if self._due or self.save_at_end:
+            self.save_checkpoint()
+
+    def save_checkpoint(self) -> str:
+
+        self._due = False
         os.makedirs(self.save_path, exist_ok=True)
         step = self.model.num_timesteps
-        model_file, buffer_file = f"step_{step}.zip", f"step_{step}_replay_buffer.pkl"
-        self.model.save(os.path.join(self.save_path, model_file))
-        if getattr(self.model, "replay_buffer", None) is not None:
-            self.model.save_replay_buffer(os.path.join(self.save_path, buffer_file))
+        files = {"model": f"step_{step}.zip", "replay_buffer": f"step_{step}_replay_buffer.pkl",
+                 "training_state": f"step_{step}_state.pkl"}
         manifest = os.path.join(self.save_path, "latest.json")
+        if _read_manifest(manifest).get("num_timesteps") == step:  # never rewrite the files the manifest points at
+            return os.path.join(self.save_path, files["model"])
+        self.model.save(os.path.join(self.save_path, files["model"]))
+        if getattr(self.model, "replay_buffer", None) is not None:
+            self.model.save_replay_buffer(os.path.join(self.save_path, files["replay_buffer"]))
+        with open(os.path.join(self.save_path, files["training_state"]), "wb") as f:
+            pickle.dump(capture_training_state(self.model), f)
         previous = _read_manifest(manifest).get("history", [])
-        history = [*previous, {"model": model_file, "replay_buffer": buffer_file, "num_timesteps": step}][-self.keep :]
+        history = [*previous, {**files, "num_timesteps": step}][-self.keep :]
         tmp = manifest + ".tmp"
         with open(tmp, "w") as f:
             json.dump({**history[-1], "history": history}, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, manifest)
-        kept = {name for entry in history for name in (entry["model"], entry["replay_buffer"])}
+        kept = {entry[key] for entry in history for key in files if key in entry}
         for entry in previous:
-            for name in (entry["model"], entry["replay_buffer"]):
+            for name in (entry[key] for key in files if key in entry):
                 if name not in kept and os.path.exists(os.path.join(self.save_path, name)):
                     os.remove(os.path.join(self.save_path, name))
         if self.verbose:
             print(f"Checkpoint at {step} steps in {self.save_path}")
-        return os.path.join(self.save_path, model_file)
+        return os.path.join(self.save_path, files["model"])
 
 
 def _read_manifest(path: str) -> dict[str, Any]:
-    import json
-    import os
 
     if not os.path.exists(path):
         return {}
@@ -158,8 +180,13 @@ def _read_manifest(path: str) -> dict[str, Any]:
 
 
 def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = None, **load_kwargs: Any):
-    """Load the newest complete checkpoint of ``save_path`` with its replay buffer, or raise FileNotFoundError."""
-    import os
+    """Load the newest complete checkpoint of ``save_path``, or raise FileNotFoundError.
+
+    The model comes back with its replay buffer and training state (random generators, and
+    with ``env`` given, the episode in progress), ready for
+    ``model.learn(remaining, reset_num_timesteps=False)`` to continue exactly as the
+    interrupted run would have. ``env`` must be built as the original one was.
+    """
 
     manifest = _read_manifest(os.path.join(save_path, "latest.json"))
     if not manifest:
@@ -168,4 +195,8 @@ def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = Non
     buffer_path = os.path.join(save_path, manifest["replay_buffer"])
     if os.path.exists(buffer_path):
         model.load_replay_buffer(buffer_path)
+    state_path = os.path.join(save_path, manifest.get("training_state", ""))
+    if manifest.get("training_state") and os.path.exists(state_path):
+        with open(state_path, "rb") as f:
+            restore_training_state(model, pickle.load(f))
     return model

@@ -13,10 +13,12 @@ calls :func:`register_with_zoo`, which
   replaces ``policy_kwargs`` wholesale with a sampler's).
 
 ``zoo_scripts/train.py`` and ``enjoy.py`` call the same function, then the zoo's own entry points.
+``train.py --checkpoint-dir DIR`` also calls :func:`use_atomic_checkpoints`.
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 _STATE: dict[str, Any] = {"policy_kwargs": {}}
@@ -82,3 +84,53 @@ def register_with_zoo() -> None:
         # zoo's training entry points import rl_zoo3.import_envs (and so this hook) before the manager.
         return
     _patch_experiment_manager(ExperimentManager)
+
+
+def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
+    """Make the zoo's training checkpoint atomically to ``save_path`` and resume from it.
+
+    The experiment manager gets an :class:`~sb3_robokoop.callbacks.AtomicCheckpointCallback`
+    (every ``save_freq`` environment steps, and at the end). When ``save_path`` already holds a
+    checkpoint, the model the zoo built is replaced by the checkpointed one, with its replay
+    buffer and training state restored into the zoo's environment, and training continues to
+    the requested ``n_timesteps`` (counted from the run's start, not from the resume). Logs
+    and the final model of the resumed part go to a new zoo log folder, as for any zoo run.
+    """
+    from rl_zoo3.exp_manager import ExperimentManager
+    from rl_zoo3.utils import ALGOS
+
+    from sb3_robokoop.callbacks import AtomicCheckpointCallback, load_latest_checkpoint
+    from sb3_robokoop.validation import check_int
+
+    save_freq = check_int("checkpoint_freq", save_freq)
+    create_callbacks, setup_experiment, learn = (ExperimentManager.create_callbacks, ExperimentManager.setup_experiment,
+                                                 ExperimentManager.learn)
+
+    def create_with_checkpoints(self) -> None:
+        create_callbacks(self)
+        self.callbacks.append(AtomicCheckpointCallback(max(save_freq // self.n_envs, 1), save_path))
+
+    def setup_or_resume(self):
+        result = setup_experiment(self)
+        if result is None or not os.path.exists(os.path.join(save_path, "latest.json")):
+            return result
+        model, saved_hyperparams = result
+        resumed = load_latest_checkpoint(save_path, ALGOS[self.algo], env=model.get_env(), device=self.device,
+                                         tensorboard_log=self.tensorboard_log, verbose=self.verbose)
+        print(f"Resuming from {resumed.num_timesteps} steps ({save_path})")
+        return resumed, saved_hyperparams
+
+    def learn_the_rest(self, model) -> None:
+        if model.num_timesteps == 0:
+            return learn(self, model)
+        kwargs = {"log_interval": self.log_interval} if self.log_interval > -1 else {}
+        try:
+            model.learn(max(self.n_timesteps - model.num_timesteps, 0), callback=self.callbacks, reset_num_timesteps=False,
+                        **kwargs)
+        finally:
+            if self.callbacks:
+                self.callbacks[0].on_training_end()  # the progress bar's clean-up, as the zoo does
+
+    ExperimentManager.create_callbacks = create_with_checkpoints
+    ExperimentManager.setup_experiment = setup_or_resume
+    ExperimentManager.learn = learn_the_rest

@@ -1,5 +1,7 @@
 """Pixel environments, goal images, the linear env's LQR reference, and the perturbations."""
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -76,6 +78,27 @@ def test_goal_image_is_a_render_of_the_goal_state(domain, task):
     else:
         assert env.physics.pole_angle_cosine()[0] == pytest.approx(1.0)
     assert (goal != start).any(axis=-1).sum() > 20  # differs from a random start
+
+
+@pytest.mark.parametrize("build", [lambda: DMCPixels("cartpole", "swingup", height=32, width=32, action_repeat=8),
+                                   lambda: LinearPointMass(image_size=16, max_steps=30)])
+def test_state_snapshot_continues_the_episode_exactly(build):
+    """get_state/set_state (used by exact resume) carry an episode, and the reset after it, into a fresh env."""
+    rng = np.random.default_rng(0)
+    first = build()
+    actions = [rng.uniform(-1, 1, first.action_space.shape) for _ in range(160)]
+    first.reset(seed=1)
+    for action in actions[:37]:
+        first.step(action)
+    snapshot = pickle.loads(pickle.dumps(first.get_state()))
+    second = build()
+    second.reset(seed=2)
+    second.set_state(snapshot)
+    for action in actions[37:]:  # through the truncation at 125 agent steps and into the next episode
+        a, b = first.step(action), second.step(action)
+        assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
+        if a[3]:
+            assert np.array_equal(first.reset()[0], second.reset()[0])
 
 
 def test_goal_image_reachable_through_wrappers():

@@ -1,6 +1,7 @@
 """Checkpoints, kill -9 and resume, determinism, non-finite losses, stress."""
 
 import json
+import pickle
 import signal
 import subprocess
 import sys
@@ -10,10 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_robokoop import RoboKoop
 from sb3_robokoop.callbacks import AtomicCheckpointCallback, load_latest_checkpoint
-from tests.helpers import SMALL_POLICY, small_model
+from sb3_robokoop.training_state import restore_training_state
+from tests.helpers import SMALL_POLICY, pixel_env, small_model
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL_KWARGS = json.dumps(dict(learning_starts=50, batch_size=16, buffer_size=1000, device="cpu", policy_kwargs=SMALL_POLICY))
@@ -47,7 +50,7 @@ def test_kill_9_then_resume_reaches_the_total(tmp_path):
     assert "Finished at 600 steps" in out.stdout
     model = load_latest_checkpoint(str(ckpt), RoboKoop, device="cpu")
     assert model.num_timesteps == 600 and model.replay_buffer.size() > 0
-    assert sorted(p.name for p in ckpt.iterdir()) == ["latest.json", "step_600.zip", "step_600_replay_buffer.pkl"]
+    assert sorted(p.name for p in ckpt.iterdir()) == ["latest.json", "step_600.zip", "step_600_replay_buffer.pkl", "step_600_state.pkl"]
 
 
 def test_crash_while_saving_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
@@ -81,6 +84,46 @@ def test_same_seed_same_parameters_different_seed_different():
     a, b, c = models
     assert th.equal(_params(a), _params(b))
     assert not th.equal(_params(a), _params(c))
+
+
+def _optimizer_states(model):
+    optimizers = [model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer, model.policy.koopman_optimizer]
+    return [th.cat([v.flatten().float() for s in o.state_dict()["state"].values() for v in s.values()]) for o in optimizers]
+
+
+@pytest.mark.parametrize("checkpoint_at", [30, 130])  # before learning_starts (random actions) and mid-episode in training
+def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at):
+    straight = small_model(seed=5)
+    straight.learn(230, callback=AtomicCheckpointCallback(checkpoint_at, str(tmp_path), keep=10))
+    manifest = json.loads((tmp_path / "latest.json").read_text())
+    assert [entry["num_timesteps"] for entry in manifest["history"]] == [*range(checkpoint_at, 230, checkpoint_at), 230]
+    for entry in manifest["history"][1:]:  # resume from the first checkpoint: drop the later ones
+        for name in ("model", "replay_buffer", "training_state"):
+            (tmp_path / entry[name]).unlink()
+    (tmp_path / "latest.json").write_text(json.dumps({**manifest["history"][0], "history": manifest["history"][:1]}))
+
+    resumed = load_latest_checkpoint(str(tmp_path), RoboKoop, env=pixel_env(seed=123), device="cpu")
+    assert resumed.num_timesteps == checkpoint_at
+    resumed.learn(230 - checkpoint_at, reset_num_timesteps=False)
+    assert resumed.num_timesteps == 230 and resumed._n_updates == straight._n_updates
+    assert th.equal(_params(resumed), _params(straight))
+    assert all(th.equal(a, b) for a, b in zip(_optimizer_states(resumed), _optimizer_states(straight)))
+    assert th.equal(resumed.log_ent_coef, straight.log_ent_coef)
+    n = straight.replay_buffer.size()
+    assert resumed.replay_buffer.size() == n
+    assert np.array_equal(resumed.replay_buffer.actions[:n], straight.replay_buffer.actions[:n])
+
+
+def test_envs_without_snapshots_resume_at_a_fresh_episode(tmp_path):
+    model = RoboKoop("MlpPolicy", "Pendulum-v1", learning_starts=20, batch_size=16, buffer_size=500, seed=0, device="cpu",
+                     policy_kwargs=dict(net_arch=[32, 32], features_extractor_kwargs=dict(features_dim=8)))
+    model.learn(40, callback=AtomicCheckpointCallback(40, str(tmp_path)))
+    state = pickle.loads((tmp_path / "step_40_state.pkl").read_bytes())
+    assert state["env"] is None
+    resumed = RoboKoop.load(tmp_path / "step_40.zip", env=make_vec_env("Pendulum-v1", n_envs=1), device="cpu")
+    assert restore_training_state(resumed, state) is False and resumed._last_obs is None
+    resumed.learn(20, reset_num_timesteps=False)
+    assert resumed.num_timesteps == 60
 
 
 def test_non_finite_loss_stops_with_the_loss_name_and_keeps_checkpoints(tmp_path):

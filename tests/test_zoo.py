@@ -1,5 +1,6 @@
 """The RL Zoo through its real command line: train, enjoy, optimize, load, eval-env settings."""
 
+import json
 import os
 import subprocess
 import sys
@@ -91,6 +92,27 @@ def test_zoo_models_load_in_a_fresh_process_with_identical_actions(trained, tmp_
         assert out.returncode == 0, out.stderr[-3000:]
         np.testing.assert_array_equal(np.load(tmp_path / "act.npy"), model.predict(obs, deterministic=True)[0])
         assert "EVAL" in out.stdout
+
+
+def test_checkpoint_dir_flag_starts_then_resumes_to_the_total(tmp_path):
+    (tmp_path / "tiny.yml").write_text(TINY_YAML)
+
+    def train(n_timesteps):
+        cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml",
+               "-n", str(n_timesteps), "--seed", "0", "--checkpoint-dir", "ckpt", "--checkpoint-freq", "120"]
+        out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+        return out.stdout
+
+    assert "Resuming" not in train(150)  # checkpoints at 120 and at the end
+    assert json.loads((tmp_path / "ckpt" / "latest.json").read_text())["num_timesteps"] == 150
+    assert "Resuming from 150 steps" in train(260)  # the same command, a larger total: continues, does not restart
+    from sb3_robokoop import RoboKoop
+
+    final = RoboKoop.load(tmp_path / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_2" / "RoboKoop-cartpole-swingup-v0.zip",
+                          device="cpu")
+    assert final.num_timesteps == 260
+    assert json.loads((tmp_path / "ckpt" / "latest.json").read_text())["num_timesteps"] == 260
 
 
 def test_eval_env_gets_the_yaml_env_kwargs(tmp_path):

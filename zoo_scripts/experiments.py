@@ -95,7 +95,7 @@ def evaluations(experiment: str, variant: str, seed: int) -> Path | None:
 
 
 def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, profile: str, eval_every_env_steps: int,
-          eval_episodes: int) -> None:
+          eval_episodes: int, threads: int = -1) -> None:
     """Train one run through the zoo unless it already finished."""
     repeat = ACTION_REPEAT[task]
     agent_steps = env_steps // repeat
@@ -108,7 +108,7 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
     log.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", algo, "--env", env_id(task), "-conf", str(config),
            "-n", str(agent_steps), "--seed", str(seed), "-f", str(log), "--eval-freq", str(eval_every_env_steps // repeat),
-           "--eval-episodes", str(eval_episodes), "-tb", str(log / "tb")]
+           "--eval-episodes", str(eval_episodes), "-tb", str(log / "tb"), "--num-threads", str(threads)]
     print("[train]", " ".join(cmd), flush=True)
     with open(log / "train.log", "w") as out:
         subprocess.run(cmd, check=True, stdout=out, stderr=subprocess.STDOUT)
@@ -162,7 +162,8 @@ def cmd_sample_efficiency(args, experiment="sample_efficiency", variants=None) -
     variants = variants or args.variants
     for seed in args.seeds:
         for variant in variants:
-            train(experiment, variant, args.env, seed, args.env_steps, args.profile, args.eval_every, args.eval_episodes)
+            train(experiment, variant, args.env, seed, args.env_steps, args.profile, args.eval_every, args.eval_episodes,
+                  args.threads)
             summarise(experiment, variants, args)  # publish after every finished run
 
 
@@ -306,6 +307,9 @@ def main(argv=None) -> None:
         p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
         p.add_argument("--eval-episodes", type=int, default=10)
         p.add_argument("--episodes", type=int, default=10, help="robustness: episodes per perturbation level")
+        p.add_argument("--threads", type=int, default=-1,
+                       help="torch threads per training run (-1: torch's default). On a 2-core machine two runs at 1 thread "
+                            "each finish sooner than the same two runs one after the other at 2 threads")
     args = parser.parse_args(argv)
     {"sample-efficiency": cmd_sample_efficiency, "init-ablation": cmd_init_ablation, "eigenspectrum": cmd_eigenspectrum,
      "robustness": cmd_robustness, "report": cmd_report,

@@ -4,7 +4,9 @@
         [--env-kwargs '{"height": 72, "width": 72}'] [--frame-stack 3] [--save-freq 2500]
 
 Starts a fresh run when the folder holds no checkpoint yet, so the same command both starts
-and resumes (run it again after a crash). Checkpoints keep being written every ``--save-freq`` steps.
+and resumes (run it again after a crash). Checkpoints keep being written every ``--save-freq`` steps
+and at the end. The resume is exact: the run continues as if it had never stopped (see
+``sb3_robokoop.training_state``). The zoo route is ``zoo_scripts/train.py ... --checkpoint-dir DIR``.
 """
 
 import argparse
@@ -40,12 +42,9 @@ def main(argv=None) -> None:
         policy = "CnnPolicy" if len(env.observation_space.shape) == 3 else "MlpPolicy"
         model = RoboKoop(policy, env, seed=args.seed, **args.model_kwargs)
     remaining = args.total_timesteps - model.num_timesteps
-    if remaining > 0:
+    if remaining > 0:  # the callback also checkpoints at the end
         model.learn(remaining, callback=AtomicCheckpointCallback(args.save_freq, args.checkpoint_dir),
                     reset_num_timesteps=False, progress_bar=args.progress)
-    final = AtomicCheckpointCallback(args.save_freq, args.checkpoint_dir)
-    final.init_callback(model)
-    final.save_checkpoint()
     print(f"Finished at {model.num_timesteps} steps")
 
 

@@ -157,6 +157,33 @@ class DMCPixels(gym.Env):
                 self.physics.set_state(state)
         return None if self._goal is None else self._goal.copy()
 
+    # ----------------------------------------------------------------------------------
+    # Snapshots, for exact resume (sb3_robokoop.training_state)
+    # ----------------------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """Everything the rest of the episode depends on: MuJoCo's full integration state
+        (time, qpos, qvel, act, ctrl, warm start, ...), the task's random generator,
+        dm-control's step counter and the last frame. Picklable."""
+        import mujoco
+
+        physics, dm_env = self.physics, self._env._env
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        mj_state = np.empty(mujoco.mj_stateSize(physics.model.ptr, spec))
+        mujoco.mj_getState(physics.model.ptr, physics.data.ptr, mj_state, spec)
+        return {"mujoco": mj_state, "task_random": dm_env.task.random.get_state(), "step_count": dm_env._step_count,
+                "reset_next_step": dm_env._reset_next_step, "last_frame": self._last_frame, "np_random": self.np_random}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot; the episode then continues exactly as it would have."""
+        import mujoco
+
+        physics, dm_env = self.physics, self._env._env
+        with physics.reset_context():
+            mujoco.mj_setState(physics.model.ptr, physics.data.ptr, state["mujoco"], mujoco.mjtState.mjSTATE_INTEGRATION)
+        dm_env.task.random.set_state(state["task_random"])
+        dm_env._step_count, dm_env._reset_next_step = state["step_count"], state["reset_next_step"]
+        self._last_frame, self.np_random = state["last_frame"], state["np_random"]
+
     def close(self) -> None:
         self._env.close()
 

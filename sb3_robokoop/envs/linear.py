@@ -105,3 +105,11 @@ class LinearPointMass(gym.Env):
 
     def render(self) -> np.ndarray | None:
         return None if self.render_mode is None else self._render_state(self.state)
+
+    def get_state(self) -> dict[str, Any]:
+        """State, step counter and random generator: all the rest of an episode depends on (for exact resume)."""
+        return {"state": self.state.copy(), "t": self._t, "np_random": self.np_random}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot."""
+        self.state, self._t, self.np_random = state["state"].copy(), state["t"], state["np_random"]
