@@ -231,6 +231,18 @@ def test_truncated_zip_is_refused(tmp_path):
         RoboKoop.load(tmp_path / "cut.zip", device="cpu")
 
 
+def test_tampered_zip_is_refused_and_nothing_on_disk_changes(tmp_path):
+    small_model().save(tmp_path / "m.zip")
+    data = bytearray((tmp_path / "m.zip").read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 64] = bytes(b ^ 0xFF for b in data[middle : middle + 64])  # corrupt a stored member
+    (tmp_path / "tampered.zip").write_bytes(bytes(data))
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    with pytest.raises(ValueError, match="zip"):
+        RoboKoop.load(tmp_path / "tampered.zip", device="cpu")
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 def test_foreign_zip_is_refused(tmp_path):
     env = make_vec_env(LinearPointMass, n_envs=1, env_kwargs=dict(observation="state"))
     SAC("MlpPolicy", env, buffer_size=10, policy_kwargs=dict(net_arch=[8]), device="cpu").save(tmp_path / "sac.zip")

@@ -1,0 +1,64 @@
+"""The experiment harness of zoo_scripts/experiments.py: variant configs, statistics, robustness evaluation."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy import stats
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from zoo_scripts import experiments  # noqa: E402
+
+
+@pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "sac", "init-constant-random"])
+def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp_path, variant):
+    algo, path = experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)
+    entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-v0"]
+    base = yaml.safe_load((ROOT / "hyperparams" / "robokoop_cpu.yml").read_text())["RoboKoop/cartpole-swingup-v0"]
+    assert entry["batch_size"] == base["batch_size"] and entry["n_timesteps"] == base["n_timesteps"]
+    if variant == "sac":
+        assert algo == "sac" and entry["env_kwargs"] == {"height": 64, "width": 64}  # SAC sees the crop-sized frames
+        return
+    assert algo == "robokoop" and entry["env_kwargs"] == base["env_kwargs"]
+    policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the zoo evaluates this string the same way
+    expected = {"dense": {"dynamics": "dense"}, "contrastive": {"controller": "mlp"},
+                "init-constant-random": {"mu_init": "constant", "omega_init": "random"}}.get(variant, {})
+    assert {k: policy_kwargs[k] for k in expected} == expected
+    assert {k: v for k, v in policy_kwargs.items() if k not in expected} == eval(base["policy_kwargs"], {"dict": dict})
+    callbacks = entry.get("callback", [])
+    assert callbacks == ([{"sb3_robokoop.callbacks.AuxiliaryLossCallback": {"prediction_coef": 0.0}}] if variant == "contrastive"
+                         else [])
+
+
+def test_iqm_is_the_25_percent_trimmed_mean():
+    values = np.random.default_rng(0).normal(size=40)
+    assert experiments.iqm(values) == pytest.approx(stats.trim_mean(values, 0.25))
+
+
+def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, monkeypatch):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    from sb3_robokoop import RoboKoop
+    from sb3_robokoop.envs import make_dmc
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(experiments, "PERTURBATIONS", {"gaussian_noise_std": [0.0, 0.3], "rain_density": ["none", "high"],
+                                                       "camera_jerk": ["none", "high"], "external_force_p": [0.0, 0.25]})
+    env = VecFrameStack(make_vec_env(lambda: make_dmc("cartpole-swingup", height=40, width=40, fast_render=True), n_envs=1), 3)
+    model = RoboKoop("CnnPolicy", env, buffer_size=10, device="cpu",
+                     policy_kwargs=dict(net_arch=[32], features_extractor_kwargs=dict(crop_size=36, features_dim=16, num_filters=8)))
+    folder = tmp_path / "runs" / "sample_efficiency" / "robokoop" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    folder.mkdir(parents=True)
+    model.save(folder / "RoboKoop-cartpole-swingup-v0.zip")
+    experiments.main(["robustness", "--variants", "robokoop", "--seeds", "0", "--episodes", "1"])
+    report = json.loads((tmp_path / "robustness_cartpole-swingup.json").read_text())
+    for kind, levels in experiments.PERTURBATIONS.items():
+        scores = report["results"][kind]["robokoop"]
+        assert np.array(scores).shape == (1, len(levels)) and np.all(np.isfinite(scores))
+    assert (tmp_path / "robustness_cartpole-swingup.png").stat().st_size > 0
