@@ -62,3 +62,19 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
         scores = report["results"][kind]["robokoop"]
         assert np.array(scores).shape == (1, len(levels)) and np.all(np.isfinite(scores))
     assert (tmp_path / "robustness_cartpole-swingup.png").stat().st_size > 0
+
+
+def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatch):
+    import inspect
+
+    from sb3_robokoop.robokoop.policies import RoboKoopPolicy
+
+    defaults = inspect.signature(RoboKoopPolicy.__init__).parameters
+    assert (defaults["mu_init"].default, defaults["omega_init"].default) == ("constant", "increasing")  # what SAME_RUN assumes
+    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0) is None
+    robokoop = tmp_path / "sample_efficiency" / "robokoop" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    robokoop.mkdir(parents=True)
+    np.savez(robokoop / "evaluations.npz", timesteps=np.array([1250]), results=np.zeros((1, 10)))
+    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0) == robokoop / "evaluations.npz"
+    assert experiments.evaluations("init_ablation", "init-learnable-random", 0) is None

@@ -10,7 +10,10 @@
 Each writes JSON and PNG under benchmarks/ and ``report`` rebuilds BENCHMARKS.md from them.
 Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (the zoo's log folders, with
 evaluations.npz); a finished run is reused, never retrained, so a command can be re-run
-after an interruption and only missing runs train.
+after an interruption and only missing runs train. The ablation's ``init-constant-increasing``
+is RoboKoop's default configuration: the sample-efficiency ``robokoop`` run of the same seed
+stands for it. On a 2-core machine, two commands with ``--threads 1`` side by side (e.g.
+``--variants robokoop`` and ``--variants sac``) finish sooner than one after the other.
 
 Variants (all on the same frames, budget and evaluation): ``robokoop`` (spectral Koopman +
 LQR), ``dense`` (To-KPM-like dense Koopman, everything else equal), ``contrastive``
@@ -51,6 +54,9 @@ VARIANTS = {
 }
 INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega}}
                  for mu in ("constant", "learnable") for omega in ("increasing", "random")}
+#: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
+#: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
+SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop")}
 
 
 def env_id(task: str) -> str:
@@ -91,6 +97,8 @@ def run_dir(experiment: str, variant: str, seed: int) -> Path:
 
 def evaluations(experiment: str, variant: str, seed: int) -> Path | None:
     found = sorted(run_dir(experiment, variant, seed).glob("*/*/evaluations.npz"))
+    if not found and (experiment, variant) in SAME_RUN:
+        return evaluations(*SAME_RUN[experiment, variant], seed)
     return found[-1] if found else None
 
 
