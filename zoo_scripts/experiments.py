@@ -200,9 +200,19 @@ def final_model(experiment: str, variant: str, seed: int) -> Path | None:
 
 def cmd_eigenspectrum(args) -> None:
     from sb3_robokoop import RoboKoop
+    from sb3_robokoop.koopman import SpectralKoopman
     from sb3_robokoop.plots import eigenvalue_figure
 
     eigen, summary = {}, {}
+
+    def add(label: str, values: np.ndarray, source: str) -> None:
+        eigen[label] = values
+        summary[label] = {"n": len(values), "mean_real": float(values.real.mean()),
+                          "fraction_negative_real": float((values.real < 0).mean()), "max_abs": float(np.abs(values).max()),
+                          "model": source}
+
+    start = SpectralKoopman(128, 1).discrete_eigenvalues()  # RoboKoop's default initialisation, 128 complex modes
+    add("initialisation", np.concatenate([start, start.conj()]), "SpectralKoopman(128, 1): mu = -0.2, omega_j = j pi")
     for variant in ("robokoop", "dense"):
         for seed in args.seeds:
             path = final_model("sample_efficiency", variant, seed)
@@ -211,11 +221,8 @@ def cmd_eigenspectrum(args) -> None:
             values = RoboKoop.load(path, device="cpu").policy.actor.dynamics.discrete_eigenvalues()
             if variant == "robokoop":
                 values = np.concatenate([values, values.conj()])  # one eigenvalue per complex mode, and its conjugate
-            eigen[f"{variant} seed {seed}"] = values
-            summary[f"{variant} seed {seed}"] = {"n": len(values), "mean_real": float(values.real.mean()),
-                                                 "fraction_negative_real": float((values.real < 0).mean()),
-                                                 "max_abs": float(np.abs(values).max()), "model": str(path.relative_to(ROOT))}
-    if not eigen:
+            add(f"{variant} seed {seed}", values, str(path.relative_to(ROOT)))
+    if len(eigen) == 1:
         print("no trained robokoop/dense models under benchmarks/runs/sample_efficiency yet")
         return
     eigenvalue_figure(eigen, title="learned discrete Koopman eigenvalues").savefig(BENCH / "eigenspectrum.png", dpi=110)
