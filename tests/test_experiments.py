@@ -75,6 +75,20 @@ def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatc
     assert experiments.evaluations("init_ablation", "init-constant-increasing", 0) is None
     robokoop = tmp_path / "sample_efficiency" / "robokoop" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     robokoop.mkdir(parents=True)
-    np.savez(robokoop / "evaluations.npz", timesteps=np.array([1250]), results=np.zeros((1, 10)))
-    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0) == robokoop / "evaluations.npz"
+    np.savez(robokoop / "evaluations.npz", timesteps=np.array([1250]), results=np.full((1, 10), 7.0))
+    reused = experiments.evaluations("init_ablation", "init-constant-increasing", 0)
+    assert reused["timesteps"].tolist() == [1250] and reused["results"].tolist() == [[7.0] * 10]
     assert experiments.evaluations("init_ablation", "init-learnable-random", 0) is None
+
+
+def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch):
+    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    algo_folder = tmp_path / "sample_efficiency" / "sac" / "seed1" / "sac"
+    parts = {1: ([1250, 2500, 3750], 1.0), 2: ([3750, 5000], 2.0), 10: ([6250], 3.0)}  # part 2 resumed from 2500
+    for k, (steps, value) in parts.items():
+        (algo_folder / f"RoboKoop-cartpole-swingup-v0_{k}").mkdir(parents=True)
+        np.savez(algo_folder / f"RoboKoop-cartpole-swingup-v0_{k}" / "evaluations.npz", timesteps=np.array(steps),
+                 results=np.full((len(steps), 2), value))
+    joined = experiments.evaluations("sample_efficiency", "sac", 1)
+    assert joined["timesteps"].tolist() == [1250, 2500, 3750, 5000, 6250]
+    assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2

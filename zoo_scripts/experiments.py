@@ -10,7 +10,8 @@
 Each writes JSON and PNG under benchmarks/ and ``report`` rebuilds BENCHMARKS.md from them.
 Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (the zoo's log folders, with
 evaluations.npz); a finished run is reused, never retrained, so a command can be re-run
-after an interruption and only missing runs train. The ablation's ``init-constant-increasing``
+after an interruption and only missing runs train; a run interrupted part-way resumes exactly
+from its last checkpoint (``<run>/checkpoints``, written at every evaluation). The ablation's ``init-constant-increasing``
 is RoboKoop's default configuration: the sample-efficiency ``robokoop`` run of the same seed
 stands for it. On a 2-core machine, two commands with ``--threads 1`` side by side (e.g.
 ``--variants robokoop`` and ``--variants sac``) finish sooner than one after the other.
@@ -95,11 +96,26 @@ def run_dir(experiment: str, variant: str, seed: int) -> Path:
     return RUNS / experiment / variant / f"seed{seed}"
 
 
-def evaluations(experiment: str, variant: str, seed: int) -> Path | None:
-    found = sorted(run_dir(experiment, variant, seed).glob("*/*/evaluations.npz"))
-    if not found and (experiment, variant) in SAME_RUN:
-        return evaluations(*SAME_RUN[experiment, variant], seed)
-    return found[-1] if found else None
+def _zoo_folders(experiment: str, variant: str, seed: int) -> list[Path]:
+    """The zoo log folders of one run (``<algo>/<env>_<k>``), in the order the zoo numbered them."""
+    return sorted(run_dir(experiment, variant, seed).glob("*/*_[0-9]*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))
+
+
+def evaluations(experiment: str, variant: str, seed: int) -> dict[str, np.ndarray] | None:
+    """The run's evaluations ``{"timesteps": (E,), "results": (E, episodes)}``, or None before the first.
+
+    A run resumed from its checkpoints (see ``train``) has one zoo folder per part; their
+    evaluations are joined, a later part's evaluation replacing an earlier one at the same step.
+    """
+    by_step: dict[int, np.ndarray] = {}
+    for folder in _zoo_folders(experiment, variant, seed):
+        if (folder / "evaluations.npz").exists():
+            data = np.load(folder / "evaluations.npz")
+            by_step.update({int(t): r for t, r in zip(data["timesteps"], data["results"])})
+    if not by_step:
+        return evaluations(*SAME_RUN[experiment, variant], seed) if (experiment, variant) in SAME_RUN else None
+    steps = sorted(by_step)
+    return {"timesteps": np.array(steps), "results": np.stack([by_step[t] for t in steps])}
 
 
 def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, profile: str, eval_every_env_steps: int,
@@ -108,7 +124,7 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
     repeat = ACTION_REPEAT[task]
     agent_steps = env_steps // repeat
     done = evaluations(experiment, variant, seed)
-    if done is not None and np.load(done)["timesteps"].max() >= agent_steps:
+    if done is not None and done["timesteps"].max() >= agent_steps:
         print(f"[skip] {experiment}/{variant}/seed{seed}: finished")
         return
     algo, config = variant_config(variant, task, profile, RUNS / experiment / "configs")
@@ -116,9 +132,10 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
     log.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", algo, "--env", env_id(task), "-conf", str(config),
            "-n", str(agent_steps), "--seed", str(seed), "-f", str(log), "--eval-freq", str(eval_every_env_steps // repeat),
-           "--eval-episodes", str(eval_episodes), "-tb", str(log / "tb"), "--num-threads", str(threads)]
+           "--eval-episodes", str(eval_episodes), "-tb", str(log / "tb"), "--num-threads", str(threads),
+           "--checkpoint-dir", str(log / "checkpoints"), "--checkpoint-freq", str(eval_every_env_steps // repeat)]
     print("[train]", " ".join(cmd), flush=True)
-    with open(log / "train.log", "w") as out:
+    with open(log / "train.log", "a") as out:  # an interrupted run resumes exactly from its last checkpoint
         subprocess.run(cmd, check=True, stdout=out, stderr=subprocess.STDOUT)
 
 
@@ -135,10 +152,9 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
     for variant in variants:
         curves, finals, seeds_found, episodes, episode_stds = [], [], [], [], []
         for seed in seeds:
-            path = evaluations(experiment, variant, seed)
-            if path is None:
+            data = evaluations(experiment, variant, seed)
+            if data is None:
                 continue
-            data = np.load(path)
             curves.append({"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()})
             finals.append(float(data["results"][-1].mean()))
             episodes.extend(data["results"][-1].tolist())
@@ -192,9 +208,9 @@ def cmd_init_ablation(args) -> None:
 
 
 def final_model(experiment: str, variant: str, seed: int) -> Path | None:
-    found = sorted(run_dir(experiment, variant, seed).glob("*/*/RoboKoop-*.zip")) or sorted(
-        run_dir(experiment, variant, seed).glob("*/*/*.zip"))
-    finals = [p for p in found if p.name != "best_model.zip"]
+    """The model the run's last part saved when it finished (the zoo names it after the env)."""
+    finals = [p for folder in _zoo_folders(experiment, variant, seed) for p in sorted(folder.glob("*.zip"))
+              if p.name != "best_model.zip"]
     return finals[-1] if finals else None
 
 
