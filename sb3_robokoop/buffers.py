@@ -74,6 +74,25 @@ class SequenceReplayBuffer(ReplayBuffer):
         self._episode = -1
         self._current = -1  # slot of the observation the next transition starts from
 
+    #: The per-slot arrays and the value of an unwritten slot.
+    _SLOT_ARRAYS = {"frames": 0, "actions": 0, "rewards": 0, "dones": 0, "has_transition": False, "stamps": -1, "episodes": -1}
+
+    def __getstate__(self) -> dict:
+        """Pickle only the slots written so far: a checkpoint early in a run is as large as its data, not its capacity."""
+        state = self.__dict__.copy()
+        if not self.full:
+            state.update({name: state[name][: self.pos] for name in self._SLOT_ARRAYS})
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        for name, empty in self._SLOT_ARRAYS.items():
+            written = getattr(self, name)
+            if len(written) < self.buffer_size:
+                array = np.full((self.buffer_size, *written.shape[1:]), empty, dtype=written.dtype)
+                array[: len(written)] = written
+                setattr(self, name, array)
+
     def nbytes_per_transition(self) -> float:
         """Bytes of storage per slot (frame, action, reward, flags, stamps)."""
         arrays = (self.frames, self.actions, self.rewards, self.dones, self.has_transition, self.stamps, self.episodes)

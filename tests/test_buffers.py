@@ -1,7 +1,10 @@
 """The frame-once sequence replay buffer against SB3's stock buffer and VecFrameStack."""
 
+import pickle
+
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecTransposeImage
 
@@ -98,3 +101,23 @@ def test_replay_buffer_samples_view_matches_the_sequences():
     pairs = {(obs.tobytes(), next_obs.tobytes()) for obs, next_obs, *_ in history}
     for obs, next_obs in zip(samples.observations.numpy(), samples.next_observations.numpy()):
         assert (obs.astype(np.uint8).tobytes(), next_obs.astype(np.uint8).tobytes()) in pairs
+
+
+@pytest.mark.parametrize("n_steps", [40, 700])  # part-filled, and wrapped around
+def test_pickle_keeps_every_slot_and_only_the_written_ones(n_steps):
+    env = VecTransposeImage(pixel_env())
+    buffer = SequenceReplayBuffer(500, env.observation_space, env.action_space, device="cpu", frame_stack=3)
+    _fill(buffer, n_steps)
+    data = pickle.dumps(buffer)
+    restored = pickle.loads(data)
+    for name in SequenceReplayBuffer._SLOT_ARRAYS:
+        original = getattr(buffer, name)
+        assert getattr(restored, name).shape == original.shape and np.array_equal(getattr(restored, name), original), name
+    assert (restored.pos, restored.full, restored.size(), restored._current) == (buffer.pos, buffer.full, buffer.size(), buffer._current)
+    np.random.seed(1)
+    expected = buffer.sample_sequences(8, 3)
+    np.random.seed(1)
+    got = restored.sample_sequences(8, 3)
+    assert all(th.equal(a, b) for a, b in zip(expected, got))
+    written = 500 if buffer.full else buffer.pos
+    assert len(data) < 1.1 * buffer.nbytes_per_transition() * written + 100_000  # the written slots, not the capacity

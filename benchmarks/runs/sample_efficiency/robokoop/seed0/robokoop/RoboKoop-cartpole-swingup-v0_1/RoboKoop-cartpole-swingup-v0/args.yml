@@ -2,7 +2,7 @@
 - - - algo
     - robokoop
   - - conf_file
-    - hyperparams/robokoop_cpu.yml
+    - /work/main/benchmarks/runs/sample_efficiency/configs/robokoop_cartpole-swingup_cpu.yml
   - - device
     - auto
   - - env
@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - benchmarks/runs/sample_efficiency/robokoop/seed0
+    - /work/main/benchmarks/runs/sample_efficiency/robokoop/seed0
   - - log_interval
     - -1
   - - max_total_trials
@@ -40,7 +40,7 @@
   - - no_optim_plots
     - false
   - - num_threads
-    - -1
+    - 1
   - - optimization_log_path
     - null
   - - optimize_hyperparameters
@@ -62,7 +62,7 @@
   - - study_name
     - null
   - - tensorboard_log
-    - benchmarks/runs/sample_efficiency/robokoop/seed0/tb
+    - /work/main/benchmarks/runs/sample_efficiency/robokoop/seed0/tb
   - - track
     - false
   - - trained_agent
