@@ -99,9 +99,11 @@ def test_auxiliary_losses_can_be_configured_or_switched_off():
 
 @pytest.mark.parametrize("kwargs", [dict(dynamics="dense"), dict(controller="mlp"), dict(mu_init="learnable", omega_init="random")])
 def test_variants_train(kwargs):
-    model = small_model(policy_kwargs={**SMALL_POLICY, **kwargs})
+    model = small_model(policy_kwargs={**SMALL_POLICY, **kwargs}, diagnostics_interval=5)
     model.learn(70)
     assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
+    if kwargs.get("controller") != "mlp":  # the LQR variants log the closed-loop spectral radius
+        assert np.isfinite(model.closed_loop_spectral_radius())
 
 
 def test_mlp_policy_on_states():

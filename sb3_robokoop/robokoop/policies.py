@@ -85,7 +85,7 @@ class LQRActor(BasePolicy):
         with th.no_grad():
             a_op, b = self.dynamics.linear_system()
             gain, _ = self.lqr.gains(a_op, b, self.goal())
-            return a_op.dense(), b, gain
+            return a_op.dense().detach(), b.detach(), gain.detach()  # B may be the dense model's parameter itself
 
     def lqr_gains(self, goal: th.Tensor | None = None) -> tuple[th.Tensor, th.Tensor] | None:
         """``(K_0, k_0)`` of the current dynamics, Q, R and goal (None for the MLP controller).
