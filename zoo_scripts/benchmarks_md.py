@@ -71,7 +71,8 @@ def write_benchmarks_md() -> None:
                       "| --- |" + " --- |" * len(levels)]
             for variant, runs in data["results"][kind].items():
                 means = [sum(r[i] for r in runs) / len(runs) for i in range(len(levels))]
-                lines.append(f"| {variant} ({len(runs)} seeds) | " + " | ".join(f"{m:.1f}" for m in means) + " |")
+                seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+                lines.append(f"| {variant} ({seeds}) | " + " | ".join(f"{m:.1f}" for m in means) + " |")
             lines.append("")
         parts.append("\n".join(lines) + f"\n![robustness](benchmarks/{path.stem}.png)\n")
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts))
