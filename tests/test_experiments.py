@@ -89,6 +89,9 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
         (algo_folder / f"RoboKoop-cartpole-swingup-v0_{k}").mkdir(parents=True)
         np.savez(algo_folder / f"RoboKoop-cartpole-swingup-v0_{k}" / "evaluations.npz", timesteps=np.array(steps),
                  results=np.full((len(steps), 2), value))
+    checkpoints = tmp_path / "sample_efficiency" / "sac" / "seed1" / "checkpoints"  # the run's checkpoints: not zoo folders
+    checkpoints.mkdir()
+    (checkpoints / "step_5000_state.pkl").write_bytes(b"")
     joined = experiments.evaluations("sample_efficiency", "sac", 1)
     assert joined["timesteps"].tolist() == [1250, 2500, 3750, 5000, 6250]
     assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2

@@ -98,7 +98,8 @@ def run_dir(experiment: str, variant: str, seed: int) -> Path:
 
 def _zoo_folders(experiment: str, variant: str, seed: int) -> list[Path]:
     """The zoo log folders of one run (``<algo>/<env>_<k>``), in the order the zoo numbered them."""
-    return sorted(run_dir(experiment, variant, seed).glob("*/*_[0-9]*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))
+    folders = [p for p in run_dir(experiment, variant, seed).glob("*/*_*") if p.is_dir() and p.name.rsplit("_", 1)[1].isdigit()]
+    return sorted(folders, key=lambda p: int(p.name.rsplit("_", 1)[1]))
 
 
 def evaluations(experiment: str, variant: str, seed: int) -> dict[str, np.ndarray] | None:
