@@ -139,21 +139,21 @@ class AtomicCheckpointCallback(BaseCallback):
             self.save_checkpoint()
 
     def save_checkpoint(self) -> str:
-
         self._due = False
         os.makedirs(self.save_path, exist_ok=True)
         step = self.model.num_timesteps
         files = {"model": f"step_{step}.zip", "replay_buffer": f"step_{step}_replay_buffer.pkl",
                  "training_state": f"step_{step}_state.pkl"}
         manifest = os.path.join(self.save_path, "latest.json")
-        if _read_manifest(manifest).get("num_timesteps") == step:  # never rewrite the files the manifest points at
+        latest = _read_manifest(manifest)
+        if latest.get("num_timesteps") == step:  # never rewrite the files the manifest points at
             return os.path.join(self.save_path, files["model"])
         self.model.save(os.path.join(self.save_path, files["model"]))
         if getattr(self.model, "replay_buffer", None) is not None:
             self.model.save_replay_buffer(os.path.join(self.save_path, files["replay_buffer"]))
         with open(os.path.join(self.save_path, files["training_state"]), "wb") as f:
             pickle.dump(capture_training_state(self.model), f)
-        previous = _read_manifest(manifest).get("history", [])
+        previous = latest.get("history", [])
         history = [*previous, {**files, "num_timesteps": step}][-self.keep :]
         tmp = manifest + ".tmp"
         with open(tmp, "w") as f:
@@ -172,7 +172,6 @@ class AtomicCheckpointCallback(BaseCallback):
 
 
 def _read_manifest(path: str) -> dict[str, Any]:
-
     if not os.path.exists(path):
         return {}
     with open(path) as f:
@@ -187,7 +186,6 @@ def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = Non
     ``model.learn(remaining, reset_num_timesteps=False)`` to continue exactly as the
     interrupted run would have. ``env`` must be built as the original one was.
     """
-
     manifest = _read_manifest(os.path.join(save_path, "latest.json"))
     if not manifest:
         raise FileNotFoundError(f"no checkpoint in {save_path!r} (latest.json is missing)")

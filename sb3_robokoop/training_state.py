@@ -36,17 +36,24 @@ _ROLLOUT_ATTRIBUTES = ("_last_obs", "_last_original_obs", "_last_episode_starts"
 
 
 def _picklable_attributes(layer: Any, skip: tuple[str, ...]) -> dict[str, Any]:
-    """Deep copies of a wrapper's own attributes, minus the wrapped object and anything unpicklable (files, pipes)."""
+    """Copies (by a pickle round trip) of a wrapper's own attributes, minus the wrapped object and anything unpicklable."""
     state = {}
     for name, value in vars(layer).items():
         if name in skip:
             continue
         try:
-            pickle.dumps(value)
+            state[name] = pickle.loads(pickle.dumps(value))
         except Exception:  # an open results file (Monitor), a process handle: not state to restore
             continue
-        state[name] = copy.deepcopy(value)
     return state
+
+
+def _vec_layers(venv: VecEnv) -> list[VecEnv]:
+    """A VecEnv's wrapper chain, outermost first, base VecEnv last."""
+    layers = [venv]
+    while isinstance(layers[-1], VecEnvWrapper):
+        layers.append(layers[-1].venv)
+    return layers
 
 
 def _env_layers(env: Any) -> list[Any]:
@@ -66,10 +73,7 @@ def _single_env_state(env: Any) -> list[dict[str, Any]] | None:
 
 def capture_env_state(venv: VecEnv) -> dict[str, Any] | None:
     """A picklable snapshot of a vectorised environment mid-episode, or None where that is not possible."""
-    vec_layers = [venv]
-    while isinstance(vec_layers[-1], VecEnvWrapper):
-        vec_layers.append(vec_layers[-1].venv)
-    *wrappers, base = vec_layers
+    *wrappers, base = _vec_layers(venv)
     if not isinstance(base, DummyVecEnv):
         return None
     envs = [_single_env_state(env) for env in base.envs]
@@ -81,10 +85,7 @@ def capture_env_state(venv: VecEnv) -> dict[str, Any] | None:
 
 def restore_env_state(venv: VecEnv, state: dict[str, Any]) -> None:
     """Put a snapshot from :func:`capture_env_state` back into an environment built the same way."""
-    vec_layers = [venv]
-    while isinstance(vec_layers[-1], VecEnvWrapper):
-        vec_layers.append(vec_layers[-1].venv)
-    *wrappers, base = vec_layers
+    *wrappers, base = _vec_layers(venv)
     if len(wrappers) != len(state["vec_wrappers"]) or not isinstance(base, DummyVecEnv) or len(base.envs) != len(state["envs"]):
         raise ValueError("env: the environment to resume in is not built like the checkpointed one "
                          f"(VecEnv wrappers {[type(w).__name__ for w in wrappers]}, {type(base).__name__})")

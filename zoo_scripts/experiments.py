@@ -209,9 +209,9 @@ def cmd_init_ablation(args) -> None:
 
 
 def final_model(experiment: str, variant: str, seed: int) -> Path | None:
-    """The model the run's last part saved when it finished (the zoo names it after the env)."""
-    finals = [p for folder in _zoo_folders(experiment, variant, seed) for p in sorted(folder.glob("*.zip"))
-              if p.name != "best_model.zip"]
+    """The model the run's last part saved when it finished (the zoo names it after its log folder's env)."""
+    finals = [folder / f"{folder.name.rsplit('_', 1)[0]}.zip" for folder in _zoo_folders(experiment, variant, seed)]
+    finals = [p for p in finals if p.exists()]
     return finals[-1] if finals else None
 
 
