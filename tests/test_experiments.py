@@ -95,3 +95,33 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
     joined = experiments.evaluations("sample_efficiency", "sac", 1)
     assert joined["timesteps"].tolist() == [1250, 2500, 3750, 5000, 6250]
     assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2
+
+
+def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(tmp_path, monkeypatch):
+    from zoo_scripts import benchmarks_md
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
+    for experiment, variant, value in [("sample_efficiency", "robokoop", 7.0), ("init_ablation", "init-learnable-random", 3.0)]:
+        folder = tmp_path / "runs" / experiment / variant / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+        folder.mkdir(parents=True)
+        np.savez(folder / "evaluations.npz", timesteps=np.array([1250, 2500]), results=np.full((2, 10), value))
+    experiments.main(["summary", "--seeds", "0"])
+    ablation = json.loads((tmp_path / "init_ablation_cartpole-swingup.json").read_text())
+    assert set(ablation["results"]) == {"init-constant-increasing", "init-learnable-random"}  # the default arm from robokoop
+    assert ablation["results"]["init-constant-increasing"]["final_mean"] == 7.0
+    assert ablation["same_run"] == {"init-constant-increasing": "sample_efficiency/robokoop"}
+    assert ablation["paper"]["init-constant-increasing (paper)"] == [874, None]
+    assert json.loads((tmp_path / "sample_efficiency_cartpole-swingup.json").read_text())["paper"]["RoboKoop (paper)"] == [864, 4.2]
+    experiments.main(["report"])
+    report = (tmp_path / "BENCHMARKS.md").read_text()
+    assert "| init-learnable-random | 1 (1) | 20000 | 3.0 (one seed; ± 0.0 over its episodes) | 3.0 |" in report
+    assert "| init-constant-increasing (paper) | (published) | | 874 | |" in report
+    assert "| RoboKoop (paper) | (published) | | 864 ± 4.2 | |" in report
+
+
+def test_the_ablation_trains_only_its_own_arms():
+    with pytest.raises(SystemExit):
+        experiments.main(["init-ablation", "--variants", "robokoop"])

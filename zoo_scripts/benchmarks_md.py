@@ -34,8 +34,12 @@ def _experiment_section(path: Path) -> str:
             score = f"{row['final_mean']:.1f} (one seed; ± {row['final_episode_std']:.1f} over its episodes)"
         lines.append(f"| {variant} | {len(row['seeds'])} ({len(data['seeds_planned'])}) | {', '.join(map(str, row['final_env_steps']))}"
                      f" | {score} | {row['final_iqm']:.1f} |")
-    for label, (mean, std) in data.get("paper_100k", {}).items():
-        lines.append(f"| {label}, 100k env steps, 84 px | (published) | 100000 | {mean} ± {std} | |")
+    for label, (mean, std) in data["paper"].items():
+        lines.append(f"| {label} | (published) | | {mean}{'' if std is None else f' ± {std}'} | |")
+    for variant, other in data["same_run"].items():
+        lines += ["", f"`{variant}` is the configuration of `{other}`: that run's results stand for it."]
+    if data["paper"]:
+        lines += ["", f"Rows marked (paper) are from {data['paper_source']}, not re-run here."]
     png = path.with_suffix(".png")
     if png.exists():
         lines += ["", f"![{name}](benchmarks/{png.name})"]

@@ -2,7 +2,7 @@
 
     python zoo_scripts/experiments.py sample-efficiency --env cartpole-swingup --seeds 0 1 2
     python zoo_scripts/experiments.py eigenspectrum
-    python zoo_scripts/experiments.py init-ablation --seeds 0 1
+    python zoo_scripts/experiments.py init-ablation --seeds 0 1   # one arm: --variants init-learnable-random
     python zoo_scripts/experiments.py robustness --episodes 10
     python zoo_scripts/experiments.py summary     # publish the runs finished so far (also after each run)
     python zoo_scripts/experiments.py report
@@ -47,6 +47,18 @@ PAPER_100K = {
     "walker-walk": {"RoboKoop (paper)": (640, 34), "CURL (paper)": (482, 28), "To-KPM (paper)": (414, 216)},
     "cheetah-run": {"RoboKoop (paper)": (305, 7.3), "CURL (paper)": (266, 27), "To-KPM (paper)": (14, 6)},
     "ball_in_cup-catch": {"RoboKoop (paper)": (940, 36), "CURL (paper)": (741, 102), "To-KPM (paper)": (841, 167)},
+}
+#: The paper's initialisation ablation table (return; budget and spread not stated there).
+PAPER_INIT_ABLATION = {
+    "cartpole-swingup": {"init-constant-increasing (paper)": (874, None), "init-learnable-increasing (paper)": (155, None),
+                         "init-constant-random (paper)": (85, None), "init-learnable-random (paper)": (85, None)},
+    "cheetah-run": {"init-constant-increasing (paper)": (311.19, None), "init-learnable-increasing (paper)": (285, None),
+                    "init-constant-random (paper)": (21.36, None), "init-learnable-random (paper)": (9.04, None)},
+}
+#: Where each experiment's published reference numbers come from, as the report prints it.
+PAPER_REFERENCE = {
+    "sample_efficiency": (PAPER_100K, "the paper's table of returns at 100k environment steps, 84 px"),
+    "init_ablation": (PAPER_INIT_ABLATION, "the paper's initialisation ablation table, 84 px (budget not stated)"),
 }
 VARIANTS = {
     "robokoop": {},
@@ -169,7 +181,8 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
     return out
 
 
-def plot_curves(results: dict, task: str, path: Path, title: str) -> None:
+def plot_curves(results: dict, reference: dict[str, float], path: Path, title: str) -> None:
+    """Mean learning curve of each variant with its spread over seeds; the paper's returns as horizontal lines."""
     from sb3_robokoop.plots import curves_figure
 
     curves = {}
@@ -178,18 +191,17 @@ def plot_curves(results: dict, task: str, path: Path, title: str) -> None:
         x = np.array(row["curves"][0]["env_steps"][:length])
         y = np.array([c["mean_return"][:length] for c in row["curves"]])
         curves[variant] = (x, y)
-    reference = {name: mean for name, (mean, _) in PAPER_100K.get(task, {}).items()}
     fig = curves_figure(curves, "environment steps", "evaluation return (10 episodes)", title, reference)
     fig.savefig(path, dpi=110)
 
 
-def cmd_sample_efficiency(args, experiment="sample_efficiency", variants=None) -> None:
-    variants = variants or args.variants
+def cmd_sample_efficiency(args, experiment="sample_efficiency", planned=None) -> None:
+    """Train the runs of ``args.variants`` x ``args.seeds``; publish ``planned`` (default: the same variants)."""
     for seed in args.seeds:
-        for variant in variants:
+        for variant in args.variants:
             train(experiment, variant, args.env, seed, args.env_steps, args.profile, args.eval_every, args.eval_episodes,
                   args.threads)
-            summarise(experiment, variants, args)  # publish after every finished run
+            summarise(experiment, planned or args.variants, args)  # publish after every finished run
 
 
 def summarise(experiment: str, variants: list[str], args) -> None:
@@ -198,14 +210,22 @@ def summarise(experiment: str, variants: list[str], args) -> None:
     results = collect(experiment, variants + [v for v in found if v not in variants], args.seeds, args.env)
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
-              "paper_100k": PAPER_100K.get(args.env, {})}
+              "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
+              "same_run": {variant: "/".join(SAME_RUN[experiment, variant]) for variant in results
+                           if (experiment, variant) in SAME_RUN}}
     (BENCH / f"{experiment}_{args.env}.json").write_text(json.dumps(report, indent=1))
     if results:
-        plot_curves(results, args.env, BENCH / f"{experiment}_{args.env}.png", f"{args.env}: {experiment.replace('_', ' ')}")
+        plot_curves(results, {name: mean for name, (mean, _) in report["paper"].items()}, BENCH / f"{experiment}_{args.env}.png",
+                    f"{args.env}: {experiment.replace('_', ' ')}")
 
 
 def cmd_init_ablation(args) -> None:
-    cmd_sample_efficiency(args, experiment="init_ablation", variants=list(INIT_VARIANTS))
+    cmd_sample_efficiency(args, experiment="init_ablation", planned=list(INIT_VARIANTS))
+
+
+def cmd_summary(args) -> None:
+    summarise("sample_efficiency", args.variants, args)
+    summarise("init_ablation", list(INIT_VARIANTS), args)
 
 
 def final_model(experiment: str, variant: str, seed: int) -> Path | None:
@@ -332,8 +352,9 @@ def main(argv=None) -> None:
         p = sub.add_parser(name)
         p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-        p.add_argument("--variants", nargs="+", default=["robokoop", "dense", "contrastive", "sac"],
-                       choices=["robokoop", "dense", "contrastive", "sac"])
+        arms = list(INIT_VARIANTS) if name == "init-ablation" else ["robokoop", "dense", "contrastive", "sac"]
+        p.add_argument("--variants", nargs="+", default=arms, choices=arms,
+                       help="the runs to train or read (default: all of them)")
         p.add_argument("--profile", default="cpu", choices=["cpu", "paper"])
         p.add_argument("--env-steps", type=int, default=100_000, help="budget in environment steps (after action repeat)")
         p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
@@ -345,7 +366,7 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     {"sample-efficiency": cmd_sample_efficiency, "init-ablation": cmd_init_ablation, "eigenspectrum": cmd_eigenspectrum,
      "robustness": cmd_robustness, "report": cmd_report,
-     "summary": lambda a: summarise("sample_efficiency", a.variants, a)}[args.command](args)
+     "summary": cmd_summary}[args.command](args)
 
 
 if __name__ == "__main__":
