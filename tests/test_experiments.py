@@ -63,6 +63,13 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
         assert np.array(scores).shape == (1, len(levels)) and np.all(np.isfinite(scores))
     assert (tmp_path / "robustness_cartpole-swingup.png").stat().st_size > 0
 
+    calls = []
+    monkeypatch.setattr("stable_baselines3.common.evaluation.evaluate_policy", lambda *a, **k: calls.append(1) or (0.0, 0.0))
+    experiments.main(["robustness", "--variants", "robokoop", "sac", "--seeds", "0", "--episodes", "1"])  # no sac model
+    assert calls == [] and json.loads((tmp_path / "robustness_cartpole-swingup.json").read_text()) == report  # reused
+    experiments.main(["robustness", "--variants", "robokoop", "--seeds", "0", "--episodes", "2"])  # another protocol
+    assert len(calls) == sum(len(levels) for levels in experiments.PERTURBATIONS.values())
+
 
 def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatch):
     import inspect

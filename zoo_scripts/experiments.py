@@ -235,6 +235,11 @@ def final_model(experiment: str, variant: str, seed: int) -> Path | None:
     return finals[-1] if finals else None
 
 
+def _shown(path: Path) -> str:
+    """A file as the result files name it: relative to the repository when inside it."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def cmd_eigenspectrum(args) -> None:
     from sb3_robokoop import RoboKoop
     from sb3_robokoop.koopman import SpectralKoopman
@@ -258,7 +263,7 @@ def cmd_eigenspectrum(args) -> None:
             values = RoboKoop.load(path, device="cpu").policy.actor.dynamics.discrete_eigenvalues()
             if variant == "robokoop":
                 values = np.concatenate([values, values.conj()])  # one eigenvalue per complex mode, and its conjugate
-            add(f"{variant} seed {seed}", values, str(path.relative_to(ROOT)))
+            add(f"{variant} seed {seed}", values, _shown(path))
     if len(eigen) == 1:
         print("no trained robokoop/dense models under benchmarks/runs/sample_efficiency yet")
         return
@@ -301,25 +306,37 @@ def cmd_robustness(args) -> None:
 
     from sb3_robokoop import RoboKoop
 
-    results: dict = {kind: {} for kind in PERTURBATIONS}
+    out = BENCH / f"robustness_{args.env}.json"
+    previous = json.loads(out.read_text()) if out.exists() else {}
+    same_protocol = previous.get("episodes") == args.episodes and previous.get("levels") == json.loads(json.dumps(PERTURBATIONS))
+    # Evaluation is deterministic (fixed env seeds, deterministic actions): a model evaluated before under the same
+    # protocol keeps its scores, so adding one model does not re-evaluate the others.
+    per_model = {key: entry for key, entry in previous.get("per_model", {}).items()
+                 if same_protocol and (ROOT / entry["model"]).exists() and (ROOT / entry["model"]).stat().st_size == entry["bytes"]}
     for variant in args.variants:
         for seed in args.seeds:
             path = final_model("sample_efficiency", variant, seed)
-            if path is None:
+            key = f"{variant}/seed{seed}"
+            if path is None or (key in per_model and per_model[key]["model"] == _shown(path)):
                 continue
             model = (SAC if variant == "sac" else RoboKoop).load(path, device="cpu")
             size = model.observation_space.shape[-1]
+            scores = {}
             for kind, levels in PERTURBATIONS.items():
-                scores = []
+                scores[kind] = []
                 for level in levels:
                     env = perturbed_env(args.env, kind, level, size, seed=1000 + seed)
                     mean, _ = evaluate_policy(model, env, n_eval_episodes=args.episodes, deterministic=True)
-                    scores.append(float(mean))
+                    scores[kind].append(float(mean))
                     env.close()
-                results[kind].setdefault(variant, []).append(scores)
-                print(variant, seed, kind, scores, flush=True)
-    (BENCH / f"robustness_{args.env}.json").write_text(json.dumps({"levels": PERTURBATIONS, "results": results,
-                                                                    "episodes": args.episodes}, indent=1))
+                print(variant, seed, kind, scores[kind], flush=True)
+            per_model[key] = {"model": _shown(path), "bytes": path.stat().st_size, "scores": scores}
+    results: dict = {kind: {} for kind in PERTURBATIONS}
+    for key, entry in sorted(per_model.items()):
+        for kind in PERTURBATIONS:
+            results[kind].setdefault(key.split("/")[0], []).append(entry["scores"][kind])
+    out.write_text(json.dumps({"levels": PERTURBATIONS, "results": results, "episodes": args.episodes,
+                               "per_model": per_model}, indent=1))
     import matplotlib
 
     matplotlib.use("Agg")
