@@ -132,3 +132,19 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
 def test_the_ablation_trains_only_its_own_arms():
     with pytest.raises(SystemExit):
         experiments.main(["init-ablation", "--variants", "robokoop"])
+
+
+def test_action_spread_reads_the_action_of_every_step_from_the_images():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    from sb3_robokoop import RoboKoop
+    from sb3_robokoop.envs import make_dmc
+    from zoo_scripts.action_spread import action_spread
+
+    env = VecFrameStack(make_vec_env(lambda: make_dmc("cartpole-swingup", height=40, width=40), n_envs=1), 3)
+    model = RoboKoop("CnnPolicy", env, buffer_size=10, device="cpu", seed=0,
+                     policy_kwargs=dict(net_arch=[32], features_extractor_kwargs=dict(crop_size=36, features_dim=16, num_filters=8)))
+    actions = action_spread(model, "cartpole-swingup", steps=20, seed=3)
+    assert actions.shape == (20,) and np.all(np.abs(actions) <= 1)
+    assert actions.std() > 0  # the LQR actor's mean depends on the latent of each image
