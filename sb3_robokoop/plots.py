@@ -41,9 +41,12 @@ def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str,
         line = ax.plot(x, y.mean(axis=0), marker="o", ms=3, label=f"{name} ({y.shape[0]} seed{'s' if y.shape[0] > 1 else ''})")
         if y.shape[0] > 1:
             ax.fill_between(x, y.min(axis=0), y.max(axis=0), color=line[0].get_color(), alpha=0.2)
+    names_at: dict[float, list[str]] = {}
     for name, value in (reference or {}).items():
+        names_at.setdefault(value, []).append(name)
+    for value, names in names_at.items():  # one line and one label per value: equal references would overprint
         ax.axhline(value, ls=":", lw=1, color="grey")
-        ax.annotate(name, (ax.get_xlim()[0], value), fontsize=7, color="grey", va="bottom")
+        ax.annotate(", ".join(names), (ax.get_xlim()[0], value), fontsize=7, color="grey", va="bottom")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

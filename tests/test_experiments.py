@@ -124,7 +124,7 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     assert json.loads((tmp_path / "sample_efficiency_cartpole-swingup.json").read_text())["paper"]["RoboKoop (paper)"] == [864, 4.2]
     experiments.main(["report"])
     report = (tmp_path / "BENCHMARKS.md").read_text()
-    assert "| init-learnable-random | 1 (1) | 20000 | 3.0 (one seed; ± 0.0 over its episodes) | 3.0 |" in report
+    assert "| init-learnable-random | 1 (1) | 20000 (partial) | 3.0 (one seed; ± 0.0 over its episodes) | 3.0 |" in report
     assert "| init-constant-increasing (paper) | (published) | | 874 | |" in report
     assert "| RoboKoop (paper) | (published) | | 864 ± 4.2 | |" in report
 

@@ -25,15 +25,15 @@ def _experiment_section(path: Path) -> str:
     lines = [f"## {name.replace('_', ' ').capitalize()}: {task}", "",
              f"`{command}`: budget {data['env_steps']} environment steps, evaluation every {data['eval_every_env_steps']} "
              f"environment steps over {data['eval_episodes']} episodes, profile `{data['profile']}`.", "",
-             "| variant | seeds finished (planned) | env steps reached | final return mean ± std over seeds | IQM (pooled episodes) |",
+             "| variant | seeds run (planned) | env steps reached | final return mean ± std over seeds | IQM (pooled episodes) |",
              "| --- | --- | --- | --- | --- |"]
     for variant, row in results.items():
         if len(row["seeds"]) > 1:
             score = f"{row['final_mean']:.1f} ± {row['final_std']:.1f}"
         else:  # no spread over seeds from one seed: give the spread over its evaluation episodes instead
             score = f"{row['final_mean']:.1f} (one seed; ± {row['final_episode_std']:.1f} over its episodes)"
-        lines.append(f"| {variant} | {len(row['seeds'])} ({len(data['seeds_planned'])}) | {', '.join(map(str, row['final_env_steps']))}"
-                     f" | {score} | {row['final_iqm']:.1f} |")
+        reached = ", ".join(f"{steps}" if steps >= data["env_steps"] else f"{steps} (partial)" for steps in row["final_env_steps"])
+        lines.append(f"| {variant} | {len(row['seeds'])} ({len(data['seeds_planned'])}) | {reached} | {score} | {row['final_iqm']:.1f} |")
     for label, (mean, std) in data["paper"].items():
         lines.append(f"| {label} | (published) | | {mean}{'' if std is None else f' ± {std}'} | |")
     for variant, other in data["same_run"].items():
