@@ -95,8 +95,7 @@ class SequenceReplayBuffer(ReplayBuffer):
 
     def nbytes_per_transition(self) -> float:
         """Bytes of storage per slot (frame, action, reward, flags, stamps)."""
-        arrays = (self.frames, self.actions, self.rewards, self.dones, self.has_transition, self.stamps, self.episodes)
-        return sum(a.nbytes for a in arrays) / self.buffer_size
+        return sum(getattr(self, name).nbytes for name in self._SLOT_ARRAYS) / self.buffer_size
 
     def size(self) -> int:
         return int(self.has_transition.sum())

@@ -34,13 +34,9 @@ def action_spread(model, task: str, steps: int, seed: int) -> np.ndarray:
 
 
 def main(argv=None) -> None:
-    from stable_baselines3 import SAC
-
-    from sb3_robokoop import RoboKoop
-
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="cartpole-swingup", choices=sorted(experiments.ACTION_REPEAT))
-    parser.add_argument("--variants", nargs="+", default=["robokoop", "dense", "contrastive", "sac"])
+    parser.add_argument("--variants", nargs="+", default=experiments.COMPARED, choices=experiments.COMPARED)
     parser.add_argument("--seed", type=int, default=0, help="the training run's seed (its model is read)")
     parser.add_argument("--steps", type=int, default=125, help="agent steps of the episode (cartpole: 125 = one episode)")
     args = parser.parse_args(argv)
@@ -49,7 +45,7 @@ def main(argv=None) -> None:
         if path is None:
             print(f"{variant:12s} no finished model under benchmarks/runs/sample_efficiency/{variant}/seed{args.seed}")
             continue
-        model = (SAC if variant == "sac" else RoboKoop).load(path, device="cpu")
+        model = experiments.load_trained(variant, path)
         actions = action_spread(model, args.env, args.steps, seed=5)
         print(f"{variant:12s} action mean {actions.mean():+.3f} std {actions.std():.3f} "
               f"min {actions.min():+.3f} max {actions.max():+.3f}", flush=True)

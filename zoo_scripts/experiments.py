@@ -65,6 +65,8 @@ VARIANTS = {
     "dense": {"policy": {"dynamics": "dense"}},
     "contrastive": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0}},
 }
+#: The sample-efficiency comparison: the RoboKoop variants above and SB3 SAC.
+COMPARED = [*VARIANTS, "sac"]
 INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega}}
                  for mu in ("constant", "learnable") for omega in ("increasing", "random")}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
@@ -235,6 +237,15 @@ def final_model(experiment: str, variant: str, seed: int) -> Path | None:
     return finals[-1] if finals else None
 
 
+def load_trained(variant: str, path: Path):
+    """A run's saved model: SB3 SAC for ``sac``, RoboKoop for every other variant."""
+    from stable_baselines3 import SAC
+
+    from sb3_robokoop import RoboKoop
+
+    return (SAC if variant == "sac" else RoboKoop).load(path, device="cpu")
+
+
 def _shown(path: Path) -> str:
     """A file as the result files name it: relative to the repository when inside it."""
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
@@ -301,10 +312,7 @@ def perturbed_env(task: str, kind: str, level, size: int, seed: int):
 
 
 def cmd_robustness(args) -> None:
-    from stable_baselines3 import SAC
     from stable_baselines3.common.evaluation import evaluate_policy
-
-    from sb3_robokoop import RoboKoop
 
     out = BENCH / f"robustness_{args.env}.json"
     previous = json.loads(out.read_text()) if out.exists() else {}
@@ -319,7 +327,7 @@ def cmd_robustness(args) -> None:
             key = f"{variant}/seed{seed}"
             if path is None or (key in per_model and per_model[key]["model"] == _shown(path)):
                 continue
-            model = (SAC if variant == "sac" else RoboKoop).load(path, device="cpu")
+            model = load_trained(variant, path)
             size = model.observation_space.shape[-1]
             scores = {}
             for kind, levels in PERTURBATIONS.items():
@@ -369,7 +377,7 @@ def main(argv=None) -> None:
         p = sub.add_parser(name)
         p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-        arms = list(INIT_VARIANTS) if name == "init-ablation" else ["robokoop", "dense", "contrastive", "sac"]
+        arms = list(INIT_VARIANTS) if name == "init-ablation" else COMPARED
         p.add_argument("--variants", nargs="+", default=arms, choices=arms,
                        help="the runs to train or read (default: all of them)")
         p.add_argument("--profile", default="cpu", choices=["cpu", "paper"])
