@@ -59,6 +59,11 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         if channels_last:
             self.convs.to(memory_format=th.channels_last)
 
+    @property
+    def output_layer(self) -> nn.Linear:
+        """The linear layer before the LayerNorm, where the diagnostics measure each loss's gradient."""
+        return self.head[0]
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
         x = center_crop(observations, self.crop_size)
         if self.channels_last:
@@ -78,6 +83,11 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
         n_in = int(np.prod(observation_space.shape))
         self.net = nn.Sequential(nn.Linear(n_in, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
                                  nn.Linear(hidden_dim, features_dim), nn.LayerNorm(features_dim))
+
+    @property
+    def output_layer(self) -> nn.Linear:
+        """The linear layer before the LayerNorm, where the diagnostics measure each loss's gradient."""
+        return self.net[-2]
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         return self.net(observations.float())

@@ -4,6 +4,7 @@
     python zoo_scripts/experiments.py eigenspectrum
     python zoo_scripts/experiments.py init-ablation --seeds 0 1   # one arm: --variants init-learnable-random
     python zoo_scripts/experiments.py robustness --episodes 10
+    python zoo_scripts/experiments.py ladder --seeds 0 1 2 --threads 1   # states: minutes, the loop to iterate on
     python zoo_scripts/experiments.py summary     # publish the runs finished so far (also after each run)
     python zoo_scripts/experiments.py report
 
@@ -20,6 +21,15 @@ Variants (all on the same frames, budget and evaluation): ``robokoop`` (spectral
 LQR), ``dense`` (To-KPM-like dense Koopman, everything else equal), ``contrastive``
 (CURL-like: SAC on the same encoder, MLP actor, no prediction loss), ``sac`` (SB3 SAC
 CnnPolicy on the crop-sized frames), and for the ablation ``init-<mu>-<omega>``.
+
+The ladder (``ladder``) is the fast rung: RoboKoop ``MlpPolicy`` against SB3 SAC ``MlpPolicy``
+on the state ids (``RoboKoop/<task>-state-v0``, ``hyperparams/robokoop_state.yml``), with the
+actor's diagnostics (LQR gain norm, |B|, dt, the pre-tanh mean's spread against the
+exploration std, each loss's gradient norm at the encoder's last layer) read from each run's
+TensorBoard log. Its ``LADDER_VARIANTS`` are one change each from the default.
+
+Every table and plot carries the task's random-action return (uniform actions, the same
+number of evaluation episodes): the level at which nothing was learned.
 """
 
 from __future__ import annotations
@@ -57,6 +67,8 @@ PAPER_INIT_ABLATION = {
 }
 #: Where each experiment's published reference numbers come from, as the report prints it.
 PAPER_REFERENCE = {
+    "ladder": ({task: {k: v for k, v in rows.items() if k.startswith("SAC state")} for task, rows in PAPER_100K.items()},
+               "the paper's table of returns at 100k environment steps (SAC from states)"),
     "sample_efficiency": (PAPER_100K, "the paper's table of returns at 100k environment steps, 84 px"),
     "init_ablation": (PAPER_INIT_ABLATION, "the paper's initialisation ablation table, 84 px (budget not stated)"),
 }
@@ -65,6 +77,16 @@ VARIANTS = {
     "dense": {"policy": {"dynamics": "dense"}},
     "contrastive": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0}},
 }
+#: Ablations of the state ladder, each one change from the default (``hyper``: algorithm arguments).
+LADDER_VARIANTS = {
+    "robokoop": {},
+    "per-step-control": {"policy": {"control": "per_step"}},
+    "mlp-actor": {"policy": {"controller": "mlp"}},
+    "bf16": {"hyper": {"bf16": True}},
+}
+#: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
+PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
+            "state": ("robokoop_state.yml", "sac_state.yml")}
 #: The sample-efficiency comparison: the RoboKoop variants above and SB3 SAC.
 COMPARED = [*VARIANTS, "sac"]
 INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega}}
@@ -74,27 +96,30 @@ INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": 
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop")}
 
 
-def env_id(task: str) -> str:
-    return f"RoboKoop/{task}-v0"
+def env_id(task: str, profile: str = "cpu") -> str:
+    """The Gymnasium id of a task: pixels, or the state vector for the ``state`` profile."""
+    return f"RoboKoop/{task}{'-state' if profile == 'state' else ''}-v0"
 
 
-def _load_entry(config: Path, task: str) -> dict:
+def _load_entry(config: Path, task: str, profile: str = "cpu") -> dict:
     with open(config) as f:
-        return copy.deepcopy(yaml.safe_load(f)[env_id(task)])
+        return copy.deepcopy(yaml.safe_load(f)[env_id(task, profile)])
 
 
 def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tuple[str, Path]:
     """Write the YAML of one variant (derived from hyperparams/) and return (algo, path)."""
-    base = ROOT / "hyperparams" / ("robokoop_cpu.yml" if profile == "cpu" else "robokoop.yml")
-    entry = _load_entry(base, task)
+    robokoop_file, sac_file = PROFILES[profile]
+    entry = _load_entry(ROOT / "hyperparams" / robokoop_file, task, profile)
     if variant == "sac":
-        algo, sac = "sac", _load_entry(ROOT / "hyperparams" / "sac.yml", task)
-        crop = 64 if profile == "cpu" else 84
-        sac.update(env_kwargs={"height": crop, "width": crop}, batch_size=entry["batch_size"])
+        algo, sac = "sac", _load_entry(ROOT / "hyperparams" / sac_file, task, profile)
+        if profile != "state":  # the crop-sized frames and RoboKoop's batch; the state baseline keeps SB3's defaults
+            crop = 64 if profile == "cpu" else 84
+            sac.update(env_kwargs={"height": crop, "width": crop}, batch_size=entry["batch_size"])
         entry = sac
     else:
         algo = "robokoop"
-        spec = {**VARIANTS, **INIT_VARIANTS}[variant]
+        spec = {**VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS}[variant]
+        entry.update(spec.get("hyper", {}))
         if spec.get("policy"):
             extra = ", ".join(f"{k}={v!r}" for k, v in spec["policy"].items())
             entry["policy_kwargs"] = entry["policy_kwargs"].rstrip()[:-1] + f", {extra})"
@@ -102,7 +127,7 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
             entry["callback"] = [{"sb3_robokoop.callbacks.AuxiliaryLossCallback": spec["callback"]}]
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{variant}_{task}_{profile}.yml"
-    path.write_text(yaml.safe_dump({env_id(task): entry}, sort_keys=True))
+    path.write_text(yaml.safe_dump({env_id(task, profile): entry}, sort_keys=True))
     return algo, path
 
 
@@ -145,13 +170,69 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
     algo, config = variant_config(variant, task, profile, RUNS / experiment / "configs")
     log = run_dir(experiment, variant, seed)
     log.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", algo, "--env", env_id(task), "-conf", str(config),
+    cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", algo, "--env", env_id(task, profile), "-conf",
+           str(config),
            "-n", str(agent_steps), "--seed", str(seed), "-f", str(log), "--eval-freq", str(eval_every_env_steps // repeat),
            "--eval-episodes", str(eval_episodes), "-tb", str(log / "tb"), "--num-threads", str(threads),
            "--checkpoint-dir", str(log / "checkpoints"), "--checkpoint-freq", str(eval_every_env_steps // repeat)]
     print("[train]", " ".join(cmd), flush=True)
     with open(log / "train.log", "a") as out:  # an interrupted run resumes exactly from its last checkpoint
         subprocess.run(cmd, check=True, stdout=out, stderr=subprocess.STDOUT)
+
+
+def random_action_return(task: str, episodes: int) -> dict:
+    """Mean and std of the return of uniformly random actions over ``episodes`` episodes (seeds 0..episodes-1).
+
+    Measured on the state id: the physics, start states and rewards are the pixel task's, without rendering.
+    Cached in benchmarks/random_returns.json.
+    """
+    import gymnasium as gym
+
+    from sb3_robokoop.envs import register_envs
+
+    cache_path = BENCH / "random_returns.json"
+    cache = json.loads(cache_path.read_text()) if cache_path.exists() else {}
+    key = f"{task}/{episodes}"
+    if key not in cache:
+        register_envs()
+        env = gym.make(env_id(task, "state"))
+        env.action_space.seed(0)
+        returns = []
+        for episode in range(episodes):
+            env.reset(seed=episode)
+            total, done = 0.0, False
+            while not done:
+                _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+                total, done = total + reward, terminated or truncated
+            returns.append(total)
+        cache[key] = {"mean": float(np.mean(returns)), "std": float(np.std(returns)), "episodes": episodes}
+        cache_path.write_text(json.dumps(cache, indent=1, sort_keys=True))
+    return cache[key]
+
+
+#: What the ladder reads from each run's TensorBoard log (the mean over the last tenth of the run).
+DIAGNOSTICS = ("diagnostics/gain_norm", "diagnostics/b_norm", "koopman/dt", "diagnostics/mean_spread",
+               "diagnostics/exploration_std", "koopman/closed_loop_spectral_radius", "koopman/q_mean", "koopman/r_mean",
+               "diagnostics/encoder_grad_critic_loss", "diagnostics/encoder_grad_contrastive_loss",
+               "diagnostics/encoder_grad_prediction_loss")
+
+
+def run_diagnostics(experiment: str, variant: str, seed: int) -> dict[str, float]:
+    """The run's diagnostics at the end of training, from its TensorBoard events (empty for SB3 SAC)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    values: dict[str, dict[int, float]] = {}
+    for events in sorted(run_dir(experiment, variant, seed).glob("tb/**/events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        for tag in set(DIAGNOSTICS) & set(accumulator.Tags()["scalars"]):
+            values.setdefault(tag, {}).update({e.step: e.value for e in accumulator.Scalars(tag)})
+    out = {}
+    for tag, by_step in values.items():
+        steps = sorted(by_step)
+        last = steps[int(0.9 * len(steps)):]
+        out[tag] = float(np.mean([by_step[t] for t in last]))
+    return out
 
 
 def iqm(values: np.ndarray) -> float:
@@ -176,7 +257,13 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
             episode_stds.append(float(data["results"][-1].std()))
             seeds_found.append(seed)
         if seeds_found:
-            out[variant] = {"seeds": seeds_found, "curves": curves, "final_mean": float(np.mean(finals)),
+            if experiment == "ladder":
+                diagnostics = [run_diagnostics(experiment, variant, seed) for seed in seeds_found]
+                tags = sorted(set.intersection(*(set(d) for d in diagnostics)))
+                extra = {"diagnostics": {tag: float(np.mean([d[tag] for d in diagnostics])) for tag in tags}}
+            else:
+                extra = {}
+            out[variant] = {**extra, "seeds": seeds_found, "curves": curves, "final_mean": float(np.mean(finals)),
                             "final_std": float(np.std(finals)), "final_iqm": iqm(episodes),
                             "final_episode_std": float(np.mean(episode_stds)),
                             "final_env_steps": [c["env_steps"][-1] for c in curves]}
@@ -214,11 +301,19 @@ def summarise(experiment: str, variants: list[str], args) -> None:
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
               "same_run": {variant: "/".join(SAME_RUN[experiment, variant]) for variant in results
-                           if (experiment, variant) in SAME_RUN}}
+                           if (experiment, variant) in SAME_RUN},
+              "random_return": random_action_return(args.env, args.eval_episodes)}
     (BENCH / f"{experiment}_{args.env}.json").write_text(json.dumps(report, indent=1))
     if results:
-        plot_curves(results, {name: mean for name, (mean, _) in report["paper"].items()}, BENCH / f"{experiment}_{args.env}.png",
-                    f"{args.env}: {experiment.replace('_', ' ')}")
+        reference = {name: mean for name, (mean, _) in report["paper"].items()}
+        reference["random actions"] = report["random_return"]["mean"]
+        plot_curves(results, reference, BENCH / f"{experiment}_{args.env}.png", f"{args.env}: {experiment.replace('_', ' ')}")
+
+
+def cmd_ladder(args) -> None:
+    """The state ladder: RoboKoop MlpPolicy variants against SB3 SAC MlpPolicy on ``<task>-state-v0``."""
+    args.profile = "state"
+    cmd_sample_efficiency(args, experiment="ladder", planned=list(args.variants))
 
 
 def cmd_init_ablation(args) -> None:
@@ -373,11 +468,11 @@ def cmd_report(args) -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in ("sample-efficiency", "init-ablation", "eigenspectrum", "robustness", "report", "summary"):
+    for name in ("sample-efficiency", "init-ablation", "ladder", "eigenspectrum", "robustness", "report", "summary"):
         p = sub.add_parser(name)
         p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-        arms = list(INIT_VARIANTS) if name == "init-ablation" else COMPARED
+        arms = {"init-ablation": list(INIT_VARIANTS), "ladder": ["sac", *LADDER_VARIANTS]}.get(name, COMPARED)
         p.add_argument("--variants", nargs="+", default=arms, choices=arms,
                        help="the runs to train or read (default: all of them)")
         p.add_argument("--profile", default="cpu", choices=["cpu", "paper"])
@@ -389,7 +484,8 @@ def main(argv=None) -> None:
                        help="torch threads per training run (-1: torch's default). On a 2-core machine two runs at 1 thread "
                             "each finish sooner than the same two runs one after the other at 2 threads")
     args = parser.parse_args(argv)
-    {"sample-efficiency": cmd_sample_efficiency, "init-ablation": cmd_init_ablation, "eigenspectrum": cmd_eigenspectrum,
+    {"sample-efficiency": cmd_sample_efficiency, "init-ablation": cmd_init_ablation, "ladder": cmd_ladder,
+     "eigenspectrum": cmd_eigenspectrum,
      "robustness": cmd_robustness, "report": cmd_report,
      "summary": cmd_summary}[args.command](args)
 

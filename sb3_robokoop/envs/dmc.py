@@ -1,11 +1,12 @@
-"""dm-control suite tasks as Gymnasium environments with pixel observations.
+"""dm-control suite tasks as Gymnasium environments, observed through pixels or states.
 
 Built on shimmy's ``DmControlCompatibilityV0``: the physics, the task reward and the
 1000-step time limit are dm-control's own; this wrapper replaces the state observation
-by a rendered ``uint8`` frame ``(height, width, 3)`` and repeats each action
-``action_repeat`` times, summing the rewards (the benchmark convention of CURL and the
-paper). Frame stacking is left to SB3's ``VecFrameStack`` (channel-last), so SB3 still
-sees an image space.
+by a rendered ``uint8`` frame ``(height, width, 3)`` (``observation="pixels"``) or by the
+task's observation dict flattened into one float32 vector in dm-control's key order
+(``observation="state"``, for ``MlpPolicy``), and repeats each action ``action_repeat``
+times, summing the rewards (the benchmark convention of CURL and the paper). Frame
+stacking is left to SB3's ``VecFrameStack`` (channel-last), so SB3 still sees an image space.
 """
 
 from __future__ import annotations
@@ -29,8 +30,11 @@ PAPER_TASKS: dict[str, int] = {
 }
 
 
+OBSERVATIONS = ("pixels", "state")
+
+
 class DMCPixels(gym.Env):
-    """A dm-control suite task observed through a camera.
+    """A dm-control suite task observed through a camera (or, with ``observation="state"``, its state vector).
 
     :param domain: dm-control domain, e.g. ``"cartpole"``.
     :param task: task of that domain, e.g. ``"swingup"``.
@@ -42,6 +46,8 @@ class DMCPixels(gym.Env):
         faster on a CPU renderer, at a small change of the image; off by default so the
         frames are dm-control's standard quality.
     :param render_mode: only ``"rgb_array"`` (the observation itself) is supported.
+    :param observation: ``"pixels"`` (``uint8`` frames) or ``"state"`` (the flattened
+        observation dict; ``render()`` still draws the camera view for videos).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -56,6 +62,7 @@ class DMCPixels(gym.Env):
         action_repeat: int = 1,
         fast_render: bool = False,
         render_mode: str | None = "rgb_array",
+        observation: str = "pixels",
     ) -> None:
         from dm_control import suite
         from shimmy.dm_control_compatibility import DmControlCompatibilityV0
@@ -68,8 +75,10 @@ class DMCPixels(gym.Env):
         self.action_repeat = check_int("action_repeat", action_repeat)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
         self.render_mode = render_mode
-        self.domain, self.task = domain, task
+        self.domain, self.task, self.observation = domain, task, observation
 
         dm_env = suite.load(domain, task)
         n_cameras = dm_env.physics.model.ncam
@@ -83,25 +92,35 @@ class DMCPixels(gym.Env):
             dm_env, render_mode="rgb_array", render_kwargs={"height": self.height, "width": self.width, "camera_id": self.camera_id}
         )
         self.physics = dm_env.physics
-        self.observation_space = spaces.Box(0, 255, (self.height, self.width, 3), dtype=np.uint8)
+        if observation == "pixels":
+            self.observation_space = spaces.Box(0, 255, (self.height, self.width, 3), dtype=np.uint8)
+        else:
+            size = sum(int(np.prod(spec.shape)) for spec in dm_env.observation_spec().values())
+            self.observation_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         low, high = self._env.action_space.low, self._env.action_space.high
         self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / (dm_env.control_timestep() * self.action_repeat))}
         self._goal: np.ndarray | None = None
         self._last_frame: np.ndarray | None = None
+        self._last_state: np.ndarray | None = None
 
     def _render_frame(self) -> np.ndarray:
         self._last_frame = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
         return self._last_frame
 
+    def _observe(self, state: dict[str, np.ndarray]) -> np.ndarray:
+        """The frame, or the observation dict flattened in dm-control's key order (``flatten_observation``'s)."""
+        if self.observation == "pixels":
+            return self._render_frame()
+        self._last_frame = None  # rendered on demand only
+        self._last_state = np.concatenate([np.asarray(v, dtype=np.float32).ravel() for v in state.values()])
+        return self._last_state.copy()
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if seed is not None:
-            # shimmy reseeds the task's RandomState from this seed: same seed, same start.
-            self._env.reset(seed=int(seed))
-        else:
-            self._env.reset()
-        return self._render_frame(), {}
+        # shimmy reseeds the task's RandomState from this seed: same seed, same start.
+        state, _ = self._env.reset(seed=int(seed)) if seed is not None else self._env.reset()
+        return self._observe(state), {}
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64)
@@ -109,11 +128,11 @@ class DMCPixels(gym.Env):
         terminated = truncated = False
         info: dict[str, Any] = {}
         for _ in range(self.action_repeat):
-            _, reward, terminated, truncated, info = self._env.step(action)
+            state, reward, terminated, truncated, info = self._env.step(action)
             total_reward += float(reward)
             if terminated or truncated:
                 break
-        return self._render_frame(), total_reward, bool(terminated), bool(truncated), dict(info)
+        return self._observe(state), total_reward, bool(terminated), bool(truncated), dict(info)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -146,8 +165,11 @@ class DMCPixels(gym.Env):
 
         Cartpole (pole upright, cart centred) and ball_in_cup (ball in the cup) have a
         static goal; other tasks return None and RoboKoop learns its goal latent instead.
+        State observations return None too: a state policy learns its goal latent.
         The physics state is restored afterwards, so calling this never changes an episode.
         """
+        if self.observation == "state":
+            return None
         if self._goal is None and self.domain in ("cartpole", "ball_in_cup"):
             state = self.physics.get_state().copy()
             with self.physics.reset_context():
@@ -171,7 +193,8 @@ class DMCPixels(gym.Env):
         mj_state = np.empty(mujoco.mj_stateSize(physics.model.ptr, spec))
         mujoco.mj_getState(physics.model.ptr, physics.data.ptr, mj_state, spec)
         return {"mujoco": mj_state, "task_random": dm_env.task.random.get_state(), "step_count": dm_env._step_count,
-                "reset_next_step": dm_env._reset_next_step, "last_frame": self._last_frame, "np_random": self.np_random}
+                "reset_next_step": dm_env._reset_next_step, "last_frame": self._last_frame, "last_state": self._last_state,
+                "np_random": self.np_random}
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a :meth:`get_state` snapshot; the episode then continues exactly as it would have."""
@@ -182,7 +205,7 @@ class DMCPixels(gym.Env):
             mujoco.mj_setState(physics.model.ptr, physics.data.ptr, state["mujoco"], mujoco.mjtState.mjSTATE_INTEGRATION)
         dm_env.task.random.set_state(state["task_random"])
         dm_env._step_count, dm_env._reset_next_step = state["step_count"], state["reset_next_step"]
-        self._last_frame, self.np_random = state["last_frame"], state["np_random"]
+        self._last_frame, self._last_state, self.np_random = state["last_frame"], state.get("last_state"), state["np_random"]
 
     def close(self) -> None:
         self._env.close()

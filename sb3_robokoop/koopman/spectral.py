@@ -36,6 +36,7 @@ from torch import nn
 MU_INIT_STRATEGIES = ("constant", "learnable")
 OMEGA_INIT_STRATEGIES = ("increasing", "random")
 ROLLOUT_METHODS = ("auto", "cumsum", "vandermonde", "fft")
+CONTROL_PARAMETRIZATIONS = ("per_step", "continuous")
 #: ``cumsum`` rescales by lambda_bar^-s, which grows like exp(-dt*mu*tau); past these exponents
 #: it runs in float64, and past the second one ``auto`` falls back to the FFT.
 CUMSUM_FLOAT32_GROWTH, CUMSUM_MAX_GROWTH = 5.0, 30.0
@@ -69,6 +70,15 @@ class SpectralKoopman(nn.Module):
     :param dt_range: the learnable dt stays within ``[dt_init / dt_range, dt_init * dt_range]``
         (a sigmoid in log space). Unbounded, dt collapsed from 1/128 to 1e-4 in 100k steps of
         cartpole, which folds every eigenvalue onto 1 (BENCHMARKS.md); default 2.
+    :param control: how the control embedding is parametrised. ``"continuous"``: ``L`` is the
+        continuous-time input matrix, ``L_bar = (exp(dt lambda) - 1) / lambda * L`` is about
+        ``dt L``, with ``L`` uniform in ``+-1/sqrt(m)`` (CURL's linear init; default). ``"per_step"``:
+        the same ZOH family read per step, ``L_bar = (exp(dt lambda) - 1) / (dt lambda) * L``
+        (about ``L``), with ``L`` uniform in ``+-1/sqrt(2n)`` so each column of B has norm about
+        1/sqrt(3). Both describe every ZOH system; they differ in scale. Under ``"continuous"``
+        an Adam step moves B, and so the LQR gain, ``dt`` times less than a step of a linear
+        layer, and a shrinking dt shrinks B with it; ``"per_step"`` removes both (README,
+        "Choices the paper leaves open").
     :param rollout: ``"cumsum"``, ``"vandermonde"`` (Toeplitz product), ``"fft"``, or ``"auto"``
         (cumsum while its rescaling stays well conditioned, else FFT beyond ``fft_threshold``
         steps and Toeplitz below).
@@ -86,6 +96,7 @@ class SpectralKoopman(nn.Module):
         dt_range: float = 2.0,
         rollout: str = "auto",
         fft_threshold: int = 32,
+        control: str = "continuous",
     ) -> None:
         super().__init__()
         if mu_init not in MU_INIT_STRATEGIES:
@@ -94,6 +105,8 @@ class SpectralKoopman(nn.Module):
             raise ValueError(f"omega_init must be one of {OMEGA_INIT_STRATEGIES}, got {omega_init!r}")
         if rollout not in ROLLOUT_METHODS:
             raise ValueError(f"rollout must be one of {ROLLOUT_METHODS}, got {rollout!r}")
+        if control not in CONTROL_PARAMETRIZATIONS:
+            raise ValueError(f"control must be one of {CONTROL_PARAMETRIZATIONS}, got {control!r}")
         low, high = mu_bounds
         if not low < mu_value < high < 0:
             raise ValueError(f"mu_value must lie strictly inside mu_bounds with mu_bounds < 0, got {mu_value!r}, {mu_bounds!r}")
@@ -103,6 +116,7 @@ class SpectralKoopman(nn.Module):
             raise ValueError(f"dt_range must be > 1, got {dt_range!r}")
         self.n_modes, self.action_dim = n_modes, action_dim
         self.mu_init, self.omega_init, self.rollout_method, self.fft_threshold = mu_init, omega_init, rollout, fft_threshold
+        self.control = control
         self.mu_bounds = (float(low), float(high))
         raw_mu = th.full((n_modes,), math.log((mu_value - low) / (high - mu_value)))  # logit of the position in the bounds
         if mu_init == "learnable":
@@ -117,8 +131,8 @@ class SpectralKoopman(nn.Module):
         self.log_dt_init = math.log(dt_init if dt_init is not None else 1.0 / n_modes)
         self.log_dt_range = math.log(dt_range)
         self.raw_dt = nn.Parameter(th.tensor(0.0))  # sigmoid(0) = 1/2: dt starts at dt_init, the centre of its range
-        # Control embedding L: R^m -> C^n, as real and imaginary weights (CURL-style uniform init).
-        bound = 1.0 / math.sqrt(action_dim)
+        # Control embedding L: R^m -> C^n, as real and imaginary weights (uniform init, see ``control``).
+        bound = 1.0 / math.sqrt(action_dim if control == "continuous" else 2 * n_modes)
         self.control_real = nn.Parameter(th.empty(n_modes, action_dim).uniform_(-bound, bound))
         self.control_imag = nn.Parameter(th.empty(n_modes, action_dim).uniform_(-bound, bound))
 
@@ -139,7 +153,8 @@ class SpectralKoopman(nn.Module):
         lam = self.continuous_eigenvalues()
         lam_bar = th.exp(self.dt * lam)
         control = th.complex(self.control_real, self.control_imag)
-        return lam_bar, ((lam_bar - 1) / lam).unsqueeze(-1) * control
+        hold = (lam_bar - 1) / lam if self.control == "continuous" else (lam_bar - 1) / (self.dt * lam)
+        return lam_bar, hold.unsqueeze(-1) * control
 
     def discrete_eigenvalues(self) -> np.ndarray:
         with th.no_grad():
@@ -188,7 +203,8 @@ class SpectralKoopman(nn.Module):
         return complex_to_real(free + forced)
 
     def extra_repr(self) -> str:
-        return f"n_modes={self.n_modes}, action_dim={self.action_dim}, mu_init={self.mu_init}, omega_init={self.omega_init}"
+        return (f"n_modes={self.n_modes}, action_dim={self.action_dim}, mu_init={self.mu_init}, omega_init={self.omega_init}, "
+                f"control={self.control}")
 
 
 def causal_convolution_toeplitz(kernel: th.Tensor, signal: th.Tensor) -> th.Tensor:

@@ -167,6 +167,8 @@ class RoboKoopPolicy(SACPolicy):
     :param omega_init: ``"increasing"`` or ``"random"`` frequencies (spectral only).
     :param dt_init: initial zero-order-hold step (default 1/n).
     :param dt_range: dt stays within [dt_init / dt_range, dt_init * dt_range] (default 2).
+    :param control: ``"continuous"`` or ``"per_step"`` scale of the control embedding (spectral
+        only; see ``SpectralKoopman``).
     :param lqr_horizon: T of the finite-horizon LQR (default 5).
     :param q_init: initial diagonal of Q; :param r_init: initial diagonal of R.
     :param log_std_init: initial log standard deviation of the exploration noise.
@@ -200,6 +202,7 @@ class RoboKoopPolicy(SACPolicy):
         omega_init: str = "increasing",
         dt_init: float | None = None,
         dt_range: float = 2.0,
+        control: str = "continuous",
         lqr_horizon: int = 5,
         q_init: float = 1.0,
         r_init: float = 1.0,
@@ -220,7 +223,7 @@ class RoboKoopPolicy(SACPolicy):
             if observation_space.dtype != np.uint8 or len(observation_space.shape) != 3:
                 raise ValueError(f"CnnPolicy needs uint8 image observations, got {observation_space}; use MlpPolicy for vectors")
         self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init, dt_range=dt_range,
-                                    lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
+                                    control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
                                     koopman_lr=koopman_lr, encoder_lr=encoder_lr, augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
                          activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
@@ -233,7 +236,7 @@ class RoboKoopPolicy(SACPolicy):
         if opts["dynamics"] == "dense":
             return DenseKoopman(n_modes, action_dim)
         return SpectralKoopman(n_modes, action_dim, mu_init=opts["mu_init"], omega_init=opts["omega_init"],
-                               dt_init=opts["dt_init"], dt_range=opts["dt_range"])
+                               dt_init=opts["dt_init"], dt_range=opts["dt_range"], control=opts["control"])
 
     def _build(self, lr_schedule: Schedule) -> None:
         opts = self.koopman_options

@@ -321,27 +321,57 @@ class RoboKoop(SAC):
         total = sum(losses.values())
         for name, value in losses.items():
             self._check_finite(name, value)
+        logs = {k: v.item() for k, v in losses.items()}
+        if self._is_diagnostic_step():
+            logs.update(self._encoder_gradient_norms(losses))
         critic.optimizer.zero_grad()
         self.policy.koopman_optimizer.zero_grad()
         total.backward()
         critic.optimizer.step()
         if "train/prediction_loss" in losses:
             self.policy.koopman_optimizer.step()
-        return latents.detach().float(), {k: v.item() for k, v in losses.items()}
+        return latents.detach().float(), logs
+
+    def _is_diagnostic_step(self) -> bool:
+        return self._n_updates % self.diagnostics_interval == 0
+
+    def _encoder_gradient_norms(self, losses: dict[str, th.Tensor]) -> dict[str, float]:
+        """Each loss's gradient norm at the encoder's last linear layer: which loss shapes the representation."""
+        weight = self.policy.encoder.output_layer.weight
+        out = {}
+        for name, loss in losses.items():
+            grad = th.autograd.grad(loss, weight, retain_graph=True, allow_unused=True)[0]
+            out[f"diagnostics/encoder_grad_{name.split('/')[-1]}"] = 0.0 if grad is None else grad.norm().item()
+        return out
+
+    def _actor_diagnostics(self, latents: th.Tensor, gains) -> dict[str, float]:
+        """What explains the actor's learning: the LQR gain and B, and the state-dependent spread of the
+        pre-tanh mean over the batch against the exploration std it competes with."""
+        actor = self.policy.actor
+        with th.no_grad():
+            mean = actor.mean_from_features(latents, gains)
+            out = {"diagnostics/mean_spread": mean.std(dim=0).mean().item(), "diagnostics/mean_abs": mean.abs().mean().item(),
+                   "diagnostics/exploration_std": actor._log_std().exp().mean().item()}
+            if gains is not None:
+                _, b = actor.dynamics.linear_system()
+                out.update({"diagnostics/gain_norm": gains[0].norm().item(), "diagnostics/b_norm": b.norm().item()})
+        return out
 
     def _actor_and_entropy_update(self, latents: th.Tensor, goal=None) -> dict[str, float]:
         """Actor loss on detached latents (trains Koopman, Q, R, goal, std), then the temperature."""
         actor, critic = self.policy.actor, self.policy.critic
-        actions, log_prob = actor.action_log_prob_from_features(latents, actor.lqr_gains(goal))
+        gains = actor.lqr_gains(goal)
+        actions, log_prob = actor.action_log_prob_from_features(latents, gains)
         log_prob = log_prob.reshape(-1, 1)
         with self._autocast():
             q_pi = th.cat(critic.q_values(latents, actions), dim=1).min(dim=1, keepdim=True).values
         actor_loss = (self._entropy_coefficient() * log_prob - q_pi).mean()
         self._check_finite("actor_loss", actor_loss)
+        logs = self._actor_diagnostics(latents, gains) if self._is_diagnostic_step() else {}
         actor.optimizer.zero_grad()
         actor_loss.backward()
         actor.optimizer.step()
-        logs = {"train/actor_loss": actor_loss.item(), "train/ent_coef": self._entropy_coefficient().item()}
+        logs.update({"train/actor_loss": actor_loss.item(), "train/ent_coef": self._entropy_coefficient().item()})
         if self.ent_coef_optimizer is not None:
             ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
             self._check_finite("ent_coef_loss", ent_coef_loss)
