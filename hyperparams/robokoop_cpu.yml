@@ -18,7 +18,7 @@ default: &cpu
   alpha_beta: 0.5
   koopman_horizon: 5
   koopman_coef: 0.1
-  bf16: true
+  bf16: auto  # bf16 autocast where the CPU has native bf16 (AVX512_BF16 or AMX), else fp32
   policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=256, crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True), lqr_horizon=5)"
 
 RoboKoop/cartpole-swingup-v0:

@@ -47,10 +47,13 @@ class AuxiliaryLossCallback(BaseCallback):
         return True
 
     def losses(self, policy: Any, latents: th.Tensor, positives: th.Tensor, actions: th.Tensor, targets: th.Tensor,
-               mask: th.Tensor) -> dict[str, th.Tensor]:
+               mask: th.Tensor, prediction_inputs: th.Tensor | None = None) -> dict[str, th.Tensor]:
         """The weighted auxiliary losses on shared encodings.
 
         :param latents: query encodings z_t (B, 2n), with gradient.
+        :param prediction_inputs: the z_t the prediction starts from (P, 2n); default the first P
+            ``latents`` (so the prediction loss trains the encoder). With the actor's own head,
+            its detached latents: the prediction loss then trains the dynamics only (To-KPM).
         :param positives: key encodings of a second crop of o_t (B, 2n).
         :param actions: u_t .. u_{t+H-1} of the first P samples (P, H, m).
         :param targets: key encodings of o_{t+1} .. o_{t+H} of the first P samples (P, H, 2n).
@@ -60,7 +63,8 @@ class AuxiliaryLossCallback(BaseCallback):
         if self.contrastive_coef:
             out["contrastive_loss"] = self.contrastive_coef * policy.contrastive.loss(latents, positives)
         if self.prediction_coef:
-            predicted = policy.actor.dynamics.rollout(latents[: targets.shape[0]].float(), actions)
+            start = latents[: targets.shape[0]] if prediction_inputs is None else prediction_inputs
+            predicted = policy.actor.dynamics.rollout(start.float(), actions)
             error = ((predicted - targets.float()) ** 2).mean(dim=-1)
             out["prediction_loss"] = self.prediction_coef * (error * mask).sum() / mask.sum().clamp(min=1.0)
         return out

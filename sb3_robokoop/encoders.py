@@ -4,6 +4,10 @@ The CNN is CURL's: a 3x3 stride-2 convolution, then ``num_layers - 1`` 3x3 strid
 convolutions of ``num_filters`` channels with ReLU, a linear layer to ``features_dim``
 and a LayerNorm. ``features_dim = 2n``: its first half is read as the real parts and its
 second half as the imaginary parts of n complex Koopman modes.
+
+Both encoders split into ``trunk`` (convolutions, or the hidden layers) and ``project`` (the
+head: Linear + LayerNorm), so an actor can own a head on the detached trunk features
+(``actor_features="own_head"``, CURL's and To-KPM's routing).
 """
 
 from __future__ import annotations
@@ -64,11 +68,22 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         """The linear layer before the LayerNorm, where the diagnostics measure each loss's gradient."""
         return self.head[0]
 
-    def forward(self, observations: th.Tensor) -> th.Tensor:
+    def trunk(self, observations: th.Tensor) -> th.Tensor:
+        """The flattened convolution features, before the head (where CURL detaches its actor)."""
         x = center_crop(observations, self.crop_size)
         if self.channels_last:
             x = x.contiguous(memory_format=th.channels_last)
-        return self.head(self.convs(x))
+        return self.convs(x)
+
+    def project(self, trunk_features: th.Tensor) -> th.Tensor:
+        return self.head(trunk_features)
+
+    def make_head(self) -> nn.Module:
+        """A new, independently initialised head of the same shape (Linear + LayerNorm), for the actor's own latent."""
+        return nn.Sequential(nn.Linear(self.head[0].in_features, self.features_dim), nn.LayerNorm(self.features_dim))
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return self.project(self.trunk(observations))
 
 
 class KoopmanMlpEncoder(BaseFeaturesExtractor):
@@ -89,8 +104,19 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
         """The linear layer before the LayerNorm, where the diagnostics measure each loss's gradient."""
         return self.net[-2]
 
+    def trunk(self, observations: th.Tensor) -> th.Tensor:
+        """The hidden ReLU features, before the head."""
+        return self.net[:-2](observations.float())
+
+    def project(self, trunk_features: th.Tensor) -> th.Tensor:
+        return self.net[-2:](trunk_features)
+
+    def make_head(self) -> nn.Module:
+        """A new, independently initialised head of the same shape (Linear + LayerNorm), for the actor's own latent."""
+        return nn.Sequential(nn.Linear(self.net[-2].in_features, self.features_dim), nn.LayerNorm(self.features_dim))
+
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        return self.net(observations.float())
+        return self.project(self.trunk(observations))
 
 
 class ContrastiveHead(nn.Module):

@@ -25,6 +25,26 @@ def test_registered_ids_reset_and_step(name):
     env.close()
 
 
+@pytest.mark.parametrize("name", sorted(PAPER_TASKS))
+def test_state_ids_observe_dm_controls_flattened_observation(name):
+    """The state id's vector is dm-control's own ``flatten_observation`` of the task's observation, same physics as pixels."""
+    from dm_control.rl.control import flatten_observation
+
+    env = gym.make(f"RoboKoop/{name}-state-v0")
+    pixels = gym.make(f"RoboKoop/{name}-v0", **SMALL)
+    obs, _ = env.reset(seed=4)
+    pixels.reset(seed=4)
+    base = env.unwrapped
+    expected = flatten_observation(base._env._env.task.get_observation(base.physics))["observations"]
+    assert obs.dtype == np.float32 and env.observation_space.contains(obs) and obs.shape == expected.shape
+    np.testing.assert_allclose(obs, expected, rtol=1e-6)
+    np.testing.assert_array_equal(base.physics.get_state(), pixels.unwrapped.physics.get_state())  # same start
+    action = np.full(env.action_space.shape, 0.4, dtype=np.float32)
+    assert env.step(action)[1] == pixels.step(action)[1]  # same physics and reward
+    assert base.action_repeat == PAPER_TASKS[name] and base.goal_image() is None
+    assert base.render().shape == (100, 100, 3)  # still renders the camera for videos
+
+
 def test_default_frame_size_is_100():
     env = gym.make("RoboKoop/cartpole-swingup-v0")
     assert env.observation_space.shape == (100, 100, 3)
@@ -81,6 +101,7 @@ def test_goal_image_is_a_render_of_the_goal_state(domain, task):
 
 
 @pytest.mark.parametrize("build", [lambda: DMCPixels("cartpole", "swingup", height=32, width=32, action_repeat=8),
+                                   lambda: DMCPixels("cartpole", "swingup", action_repeat=8, observation="state"),
                                    lambda: LinearPointMass(image_size=16, max_steps=30)])
 def test_state_snapshot_continues_the_episode_exactly(build):
     """get_state/set_state (used by exact resume) carry an episode, and the reset after it, into a fresh env."""

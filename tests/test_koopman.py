@@ -104,6 +104,30 @@ def test_zero_order_hold_equals_expm_of_augmented_system():
     np.testing.assert_allclose(l_bar.detach().numpy(), exp[:n, n:], rtol=1e-4, atol=1e-5)
 
 
+def test_per_step_control_is_the_zero_order_hold_divided_by_dt():
+    """``control="per_step"`` is the same ZOH system with L read per step: L_bar = expm(...)[:n, n:] / dt."""
+    th.manual_seed(0)
+    model = SpectralKoopman(3, 2, mu_init="learnable", omega_init="random", dt_init=0.3, control="per_step")
+    lam = model.continuous_eigenvalues().detach().numpy().astype(np.complex128)
+    control = (model.control_real + 1j * model.control_imag).detach().numpy().astype(np.complex128)
+    n, m = control.shape
+    augmented = np.zeros((n + m, n + m), dtype=np.complex128)
+    augmented[:n, :n], augmented[:n, n:] = np.diag(lam), control
+    exp = scipy.linalg.expm(model.dt.item() * augmented)
+    _, l_bar = model.discretize()
+    np.testing.assert_allclose(l_bar.detach().numpy(), exp[:n, n:] / model.dt.item(), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("n_modes,action_dim", [(128, 1), (32, 6)])
+def test_per_step_control_starts_with_unit_scale_columns_of_b(n_modes, action_dim):
+    """Each column of B starts near norm 1/sqrt(3) whatever n and m (continuous: dt * sqrt(2n / 3m), ~0.07 at n = 128)."""
+    th.manual_seed(0)
+    per_step = SpectralKoopman(n_modes, action_dim, control="per_step", omega_init="random").linear_system()[1]
+    continuous = SpectralKoopman(n_modes, action_dim, control="continuous", omega_init="random").linear_system()[1]
+    assert 0.3 < per_step.norm(dim=0).mean().item() < 0.6
+    assert continuous.norm(dim=0).mean().item() < 0.12
+
+
 @pytest.mark.parametrize("tau", [1, 5, 200])
 @pytest.mark.parametrize("method", ["cumsum", "vandermonde", "fft", "auto"])
 def test_parallel_rollout_equals_recurrence(tau, method):

@@ -44,18 +44,43 @@ def test_defaults_are_the_papers():
                     policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28))).buffer_size == 10
 
 
-def test_actor_loss_leaves_the_encoder_without_gradient():
-    model = small_model()
+@pytest.mark.parametrize("actor_features", ["shared", "own_head"])
+def test_actor_loss_leaves_the_encoder_without_gradient(actor_features):
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
     model.learn(60)
     batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
-    latents, _ = model._critic_and_auxiliary_update(batch)
+    encodings, _ = model._critic_and_auxiliary_update(batch)
     model.policy.zero_grad(set_to_none=True)
-    model._actor_and_entropy_update(latents)
+    model._actor_and_entropy_update(encodings)
     conv_grads = [p.grad for p in model.policy.encoder.parameters()]
     assert all(g is None or float(g.abs().max()) == 0.0 for g in conv_grads)
     actor = model.policy.actor
     assert actor.dynamics.omega.grad is not None and float(actor.dynamics.omega.grad.abs().max()) > 0
     assert float(actor.lqr.log_q.grad.abs().max()) > 0 and float(actor.lqr.log_r.grad.abs().max()) > 0
+    if actor_features == "own_head":  # the actor loss trains the actor's own head
+        assert all(float(p.grad.abs().max()) > 0 for p in actor.koopman_head.parameters())
+
+
+def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr():
+    """With actor_features="own_head" the critic and auxiliary step leaves the head as it was (the prediction
+    loss trains the dynamics only), and the deterministic action is the LQR control of the head's latent."""
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": "own_head"})
+    model.learn(60)
+    actor = model.policy.actor
+    head_before = [p.detach().clone() for p in actor.koopman_head.parameters()]
+    control_before = actor.dynamics.control_real.detach().clone()
+    model._critic_and_auxiliary_update(model.replay_buffer.sample_sequences(16, model.koopman_horizon))
+    assert all(th.equal(a, b) for a, b in zip(head_before, actor.koopman_head.parameters()))
+    assert not th.equal(control_before, actor.dynamics.control_real)  # the prediction loss stepped the dynamics
+    obs = model.env.reset()
+    with th.no_grad():
+        frames = th.as_tensor(obs).float() / 255.0  # the model's env is channel-first already (VecTransposeImage)
+        z = actor.koopman_head(model.policy.encoder.trunk(frames))
+        gain, offset = actor.lqr_gains()
+        expected = th.tanh(offset - z @ gain.T)
+    low, high = model.action_space.low, model.action_space.high
+    action = model.predict(obs, deterministic=True)[0]
+    np.testing.assert_allclose(action, low + 0.5 * (expected.numpy() + 1.0) * (high - low), rtol=1e-5, atol=1e-5)
 
 
 def test_critic_and_auxiliary_losses_train_the_encoder():
@@ -66,12 +91,14 @@ def test_critic_and_auxiliary_losses_train_the_encoder():
     assert any(not th.equal(a, b) for a, b in zip(before, model.policy.encoder.parameters()))
 
 
-def test_each_image_is_encoded_once_per_gradient_step():
-    model = small_model(prediction_batch_fraction=1.0)
+@pytest.mark.parametrize("actor_features", ["shared", "own_head"])
+def test_each_image_is_encoded_once_per_gradient_step(actor_features):
+    """Counted at the convolutions, where the cost is: the actor's own head reuses the encoder's trunk features."""
+    model = small_model(prediction_batch_fraction=1.0, policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
     model.learn(60)
     counts = {"query": 0, "key": 0}
-    hooks = [model.policy.encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("query", counts["query"] + len(o))),
-             model.policy.key_encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("key", counts["key"] + len(o)))]
+    hooks = [model.policy.encoder.convs.register_forward_hook(lambda m, i, o: counts.__setitem__("query", counts["query"] + len(o))),
+             model.policy.key_encoder.convs.register_forward_hook(lambda m, i, o: counts.__setitem__("key", counts["key"] + len(o)))]
     model._gradient_step(16)
     for h in hooks:
         h.remove()
@@ -80,8 +107,8 @@ def test_each_image_is_encoded_once_per_gradient_step():
     assert counts == {"query": 16, "key": 16 * (1 + horizon) + 1}
     model.prediction_batch_fraction = 0.25
     counts.update(query=0, key=0)
-    hooks = [model.policy.encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("query", counts["query"] + len(o))),
-             model.policy.key_encoder.register_forward_hook(lambda m, i, o: counts.__setitem__("key", counts["key"] + len(o)))]
+    hooks = [model.policy.encoder.convs.register_forward_hook(lambda m, i, o: counts.__setitem__("query", counts["query"] + len(o))),
+             model.policy.key_encoder.convs.register_forward_hook(lambda m, i, o: counts.__setitem__("key", counts["key"] + len(o)))]
     model._gradient_step(16)
     # the far prediction targets o_{t+2..t+H} only for a quarter of the batch
     assert counts == {"query": 16, "key": 16 * 2 + 4 * (horizon - 1) + 1}
@@ -97,7 +124,8 @@ def test_auxiliary_losses_can_be_configured_or_switched_off():
     assert plain.aux_callback is None and "train/prediction_loss" not in plain.logger.name_to_value
 
 
-@pytest.mark.parametrize("kwargs", [dict(dynamics="dense"), dict(controller="mlp"), dict(mu_init="learnable", omega_init="random")])
+@pytest.mark.parametrize("kwargs", [dict(dynamics="dense"), dict(controller="mlp"), dict(mu_init="learnable", omega_init="random"),
+                                    dict(actor_features="own_head"), dict(control="per_step")])
 def test_variants_train(kwargs):
     model = small_model(policy_kwargs={**SMALL_POLICY, **kwargs}, diagnostics_interval=5)
     model.learn(70)

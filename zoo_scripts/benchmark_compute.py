@@ -81,7 +81,7 @@ def curl_style_step(model: RoboKoop, batch_size: int) -> None:
     """
     policy, actor, critic = model.policy, model.policy.actor, model.policy.critic
     batch = model.replay_buffer.sample_sequences(batch_size, 1)
-    dtype = th.bfloat16 if model.bf16 else th.float32
+    dtype = th.bfloat16 if model.use_bf16 else th.float32
     obs, nxt = (policy.augment(batch.observations[:, k], dtype) for k in (0, 1))
     anchor, positive = (policy.augment(batch.observations[:, 0], dtype) for _ in range(2))
     alpha = th.exp(model.log_ent_coef.detach())

@@ -82,6 +82,7 @@ LADDER_VARIANTS = {
     "robokoop": {},
     "per-step-control": {"policy": {"control": "per_step"}},
     "mlp-actor": {"policy": {"controller": "mlp"}},
+    "own-head": {"policy": {"actor_features": "own_head"}},
     "bf16": {"hyper": {"bf16": True}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).

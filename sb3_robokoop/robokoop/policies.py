@@ -4,6 +4,10 @@ Modules, and which losses train them (CURL's routing, not SB3's shared-extractor
 
 - ``encoder`` (query; the features extractor of actor and critic): critic, contrastive
   and prediction losses. The actor sees its output detached.
+- ``actor.koopman_head`` (only with ``actor_features="own_head"``): the actor's own Linear +
+  LayerNorm on the encoder's detached trunk (convolutions), trained by the actor loss; its
+  output is then the Koopman latent of the LQR, the prediction loss (which trains only the
+  dynamics there) and the goal. CURL's and To-KPM's actor routing.
 - ``key_encoder``: EMA of ``encoder`` (``encoder_tau``); encodes contrastive positives,
   next observations for the critic target and the prediction targets, and the goal image.
 - ``actor.dynamics`` (spectral or dense Koopman), ``actor.lqr`` (Q, R), ``actor.goal_latent``,
@@ -35,6 +39,7 @@ from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 LOG_STD_BOUNDS = (-10.0, 2.0)
 DYNAMICS = ("spectral", "dense")
 CONTROLLERS = ("lqr", "mlp")
+ACTOR_FEATURES = ("shared", "own_head")
 
 
 class LQRActor(BasePolicy):
@@ -43,16 +48,20 @@ class LQRActor(BasePolicy):
     The gains come from the learned discrete dynamics (A, B), Q, R and the goal latent,
     solved once per call and applied to the whole batch. ``controller="mlp"`` replaces the
     LQR mean by a CURL-style MLP head (the contrastive-only ablation), everything else equal.
+    ``koopman_head`` (a module, or None): the actor's own head on the detached encoder
+    trunk; its output, not the encoder's, is then the latent z of the LQR.
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, features_extractor: BaseFeaturesExtractor,
                  goal_encoder: BaseFeaturesExtractor, dynamics: nn.Module, lqr: LQRCost, log_std_init: float = -1.0,
-                 controller: str = "lqr", hidden_dim: int = 1024, normalize_images: bool = True) -> None:
+                 controller: str = "lqr", hidden_dim: int = 1024, normalize_images: bool = True,
+                 koopman_head: nn.Module | None = None) -> None:
         super().__init__(observation_space, action_space, features_extractor=features_extractor,
                          normalize_images=normalize_images, squash_output=True)
         action_dim = int(np.prod(action_space.shape))
         features_dim = features_extractor.features_dim
         self.goal_encoder, self.dynamics, self.lqr, self.controller = goal_encoder, dynamics, lqr, controller
+        self.koopman_head = koopman_head
         self.log_std = nn.Parameter(th.full((action_dim,), float(log_std_init)))
         self.goal_latent = nn.Parameter(th.zeros(features_dim))
         self.register_buffer("goal_observation", th.zeros(observation_space.shape, dtype=th.float32))
@@ -72,12 +81,18 @@ class LQRActor(BasePolicy):
         self.goal_observation.copy_(th.as_tensor(observation, dtype=th.float32))
         self.has_goal_observation.fill_(True)
 
+    def koopman_latent(self, encoder: BaseFeaturesExtractor, observations: th.Tensor) -> th.Tensor:
+        """The latent z the LQR acts on for preprocessed observations: the encoder's, or the own head's on its trunk."""
+        if self.koopman_head is None:
+            return encoder(observations)
+        return self.koopman_head(encoder.trunk(observations).detach())
+
     def goal(self) -> th.Tensor:
         """z_ref: the key encoder's encoding of the goal image if the env gave one, else the learnable latent."""
         if bool(self.has_goal_observation):
             with th.no_grad():
                 obs = preprocess_obs(self.goal_observation.unsqueeze(0), self.observation_space, self.normalize_images)
-                return self.goal_encoder(obs)[0].float()
+                return self.koopman_latent(self.goal_encoder, obs)[0].float()
         return self.goal_latent
 
     def closed_loop(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -108,7 +123,8 @@ class LQRActor(BasePolicy):
     def _gains_key(self) -> tuple:
         """Identity and in-place version of every tensor the gains depend on (changes on any update or load)."""
         tensors = [*self.dynamics.parameters(), *self.dynamics.buffers(), *self.lqr.parameters(), self.goal_latent,
-                   self.goal_observation, self.has_goal_observation, *self.goal_encoder.parameters()]
+                   self.goal_observation, self.has_goal_observation, *self.goal_encoder.parameters(),
+                   *(self.koopman_head.parameters() if self.koopman_head is not None else ())]
         return tuple((id(t), t._version) for t in tensors)
 
     def mean_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
@@ -130,11 +146,14 @@ class LQRActor(BasePolicy):
         mean = self.mean_from_features(features, gains)
         return self.action_dist.log_prob_from_params(mean, self._log_std().expand_as(mean))
 
+    def _latent(self, obs: PyTorchObs) -> th.Tensor:
+        return self.koopman_latent(self.features_extractor, preprocess_obs(obs, self.observation_space, self.normalize_images))
+
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        return self.action_from_features(self.extract_features(obs, self.features_extractor), deterministic)
+        return self.action_from_features(self._latent(obs), deterministic)
 
     def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        return self.action_log_prob_from_features(self.extract_features(obs, self.features_extractor))
+        return self.action_log_prob_from_features(self._latent(obs))
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation, deterministic)
@@ -173,6 +192,9 @@ class RoboKoopPolicy(SACPolicy):
     :param q_init: initial diagonal of Q; :param r_init: initial diagonal of R.
     :param log_std_init: initial log standard deviation of the exploration noise.
     :param controller: ``"lqr"`` (RoboKoop) or ``"mlp"`` (contrastive-only ablation).
+    :param actor_features: ``"shared"``: the LQR acts on the encoder's latent, detached (the
+        actor shapes no features); ``"own_head"``: on the actor's own Linear + LayerNorm over
+        the detached encoder trunk, trained by the actor loss (CURL's and To-KPM's routing).
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
@@ -207,6 +229,7 @@ class RoboKoopPolicy(SACPolicy):
         q_init: float = 1.0,
         r_init: float = 1.0,
         controller: str = "lqr",
+        actor_features: str = "shared",
         koopman_lr: float = 1e-3,
         encoder_lr: float | None = None,
         augmentation_noise: float = 0.01,
@@ -217,6 +240,8 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"dynamics must be one of {DYNAMICS}, got {dynamics!r}")
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        if actor_features not in ACTOR_FEATURES:
+            raise ValueError(f"actor_features must be one of {ACTOR_FEATURES}, got {actor_features!r}")
         if not share_features_extractor:
             raise ValueError("RoboKoop shares one encoder between actor and critic (share_features_extractor must be True)")
         if isinstance(observation_space, spaces.Box) and features_extractor_class is KoopmanCnnEncoder:
@@ -224,6 +249,7 @@ class RoboKoopPolicy(SACPolicy):
                 raise ValueError(f"CnnPolicy needs uint8 image observations, got {observation_space}; use MlpPolicy for vectors")
         self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init, dt_range=dt_range,
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
+                                    actor_features=actor_features,
                                     koopman_lr=koopman_lr, encoder_lr=encoder_lr, augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
                          activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
@@ -251,7 +277,9 @@ class RoboKoopPolicy(SACPolicy):
         self.actor = LQRActor(self.observation_space, self.action_space, self.encoder, self.key_encoder, dynamics, lqr,
                               log_std_init=self.actor_kwargs["log_std_init"], controller=opts["controller"],
                               hidden_dim=max(self.critic_kwargs["net_arch"] or [1024]),
-                              normalize_images=self.normalize_images).to(self.device)
+                              normalize_images=self.normalize_images,
+                              koopman_head=self.encoder.make_head() if opts["actor_features"] == "own_head" else None,
+                              ).to(self.device)
         critic_kwargs = dict(self.critic_kwargs, features_dim=features_dim, share_features_extractor=True)
         self.critic = RoboKoopCritic(features_extractor=self.encoder, **critic_kwargs).to(self.device)
         self.critic_target = RoboKoopCritic(features_extractor=self.key_encoder, **critic_kwargs).to(self.device)

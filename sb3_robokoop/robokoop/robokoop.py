@@ -21,7 +21,7 @@ critic's update (CURL re-encodes). Both save an encoder pass; the README lists t
 from __future__ import annotations
 
 import warnings
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -37,8 +37,28 @@ from stable_baselines3.sac import SAC
 
 from sb3_robokoop.buffers import SequenceReplayBuffer
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
+from sb3_robokoop.precision import check_bf16_setting, resolve_bf16
 from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
 from sb3_robokoop.validation import check_int
+
+
+class Encodings(NamedTuple):
+    """The encodings of one gradient step's batch (B samples, the first P also predicted H steps).
+
+    ``latents`` z_t (B, 2n, with grad: the critic's input), ``positives`` z+ and ``next_latents``
+    z_{t+1} (B, 2n, key encoder); in the Koopman latent the LQR acts on (the encoder's, or the
+    actor's own head's): ``next_koopman`` (B, 2n) for the next action, ``targets``
+    z_{t+1..t+H} (P, H, 2n) and ``prediction_inputs`` z_t (P, 2n) of the prediction loss;
+    ``query_trunk``: the detached trunk features of o_t for the own head (None without one).
+    """
+
+    latents: th.Tensor
+    positives: th.Tensor
+    next_latents: th.Tensor
+    targets: th.Tensor
+    query_trunk: th.Tensor | None
+    next_koopman: th.Tensor
+    prediction_inputs: th.Tensor
 
 
 def _iter_callbacks(callback: BaseCallback):
@@ -73,7 +93,10 @@ class RoboKoop(SAC):
         loss (0.25). Its targets o_{t+2..t+H} are the only images a step encodes beyond what a
         CURL step needs; a quarter keeps the step no dearer than CURL's (BENCHMARKS.md). 1.0
         predicts from every sample.
-    :param bf16: run encoders and critics under bfloat16 autocast (the CPU profile).
+    :param bf16: run encoders and critics under bfloat16 autocast: ``True``, ``False`` (default), or
+        ``"auto"`` (the CPU profile's setting): only where the processor runs bf16 natively
+        (AVX512_BF16 or AMX on x86, a GPU with bf16), else fp32 (``sb3_robokoop.precision``).
+        ``use_bf16`` is the resolved choice, ``bf16_reason`` why; ``verbose=1`` prints both.
     :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
     """
 
@@ -106,7 +129,7 @@ class RoboKoop(SAC):
         alpha_beta: float = 0.5,
         actor_update_freq: int = 1,
         prediction_batch_fraction: float = 0.25,
-        bf16: bool = False,
+        bf16: bool | str = False,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -130,7 +153,7 @@ class RoboKoop(SAC):
         self.alpha_lr, self.alpha_beta, self.actor_update_freq = alpha_lr, alpha_beta, actor_update_freq
         if not 0.0 < prediction_batch_fraction <= 1.0:
             raise ValueError(f"prediction_batch_fraction must be in (0, 1], got {prediction_batch_fraction!r}")
-        self.bf16, self.diagnostics_interval = bf16, diagnostics_interval
+        self.bf16, self.diagnostics_interval = check_bf16_setting(bf16), diagnostics_interval
         self.prediction_batch_fraction = prediction_batch_fraction
         if isinstance(env, str):
             env = gym.make(env)
@@ -173,6 +196,9 @@ class RoboKoop(SAC):
             kwargs.setdefault("frame_stack", encoder_kwargs.get("frame_stack", 3) if is_image else 1)
             self.replay_buffer_kwargs = kwargs
         super()._setup_model()
+        self.use_bf16, self.bf16_reason = resolve_bf16(self.bf16, self.device)  # again on load: the machine may differ
+        if self.verbose:
+            print(f"RoboKoop: {'bf16 autocast' if self.use_bf16 else 'fp32'} ({self.bf16_reason})")
         if self.ent_coef_optimizer is not None:
             self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.alpha_lr, betas=(self.alpha_beta, 0.999))
         if self.env is not None:
@@ -194,7 +220,7 @@ class RoboKoop(SAC):
             print(f"RoboKoop: LQR goal from the {self.goal_source}")
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "aux_callback"]
+        return [*super()._excluded_save_params(), "aux_callback", "use_bf16", "bf16_reason"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
@@ -233,7 +259,7 @@ class RoboKoop(SAC):
 
     # ------------------------------------------------------------------ training
     def _autocast(self):
-        return th.autocast(device_type=self.device.type, dtype=th.bfloat16, enabled=self.bf16)
+        return th.autocast(device_type=self.device.type, dtype=th.bfloat16, enabled=self.use_bf16)
 
     def _set_learning_rates(self) -> None:
         """Schedule the actor and critic learning rates; the encoder group follows the critic unless encoder_lr is set."""
@@ -262,27 +288,35 @@ class RoboKoop(SAC):
         """How many samples of a batch get the H-step prediction loss (``prediction_batch_fraction``)."""
         return max(1, round(batch_size * self.prediction_batch_fraction))
 
-    def _encode(self, batch) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """Encode each image of the batch once.
+    def _encode(self, batch) -> Encodings:
+        """Encode each image of the batch once (see ``Encodings``).
 
-        Returns z_t (B, 2n, with grad), z+ (B, 2n), z_{t+1} (B, 2n) and the prediction
-        targets z_{t+1..t+H} (P, H, 2n) of the first P = ``prediction_batch_size(B)`` samples,
-        all but z_t from the key encoder.
+        The prediction targets z_{t+1..t+H} are those of the first P = ``prediction_batch_size(B)``
+        samples; every encoding but z_t comes from the key encoder.
         """
         observations = batch.observations
         batch_size, steps = observations.shape[:2]
         n_pred = self.prediction_batch_size(batch_size)
-        dtype = th.bfloat16 if self.bf16 else th.float32
+        dtype = th.bfloat16 if self.use_bf16 else th.float32
         query_input = self.policy.augment(observations[:, 0], dtype)
         key_images = [observations[:, 0], observations[:, 1], observations[:n_pred, 2:].flatten(0, 1)]
         key_input = self.policy.augment(th.cat(key_images), dtype)
+        encoder, key_encoder, head = self.policy.encoder, self.policy.key_encoder, self.policy.actor.koopman_head
         with self._autocast():
-            latents = self.policy.encoder(query_input)
+            query_trunk = encoder.trunk(query_input)
+            latents = encoder.project(query_trunk)
             with th.no_grad():
-                keys = self.policy.key_encoder(key_input).float()
-        positives, next_latents, later = keys[:batch_size], keys[batch_size : 2 * batch_size], keys[2 * batch_size :]
-        targets = th.cat([next_latents[:n_pred, None], later.view(n_pred, steps - 2, -1)], dim=1)
-        return latents, positives, next_latents, targets
+                key_trunk = key_encoder.trunk(key_input)
+                keys = key_encoder.project(key_trunk).float()
+                koopman_keys = keys if head is None else head(key_trunk[batch_size:]).float()
+        positives, next_latents = keys[:batch_size], keys[batch_size : 2 * batch_size]
+        next_koopman, later = koopman_keys[-(batch_size + n_pred * (steps - 2)) :].split([batch_size, n_pred * (steps - 2)])
+        targets = th.cat([next_koopman[:n_pred, None], later.reshape(n_pred, steps - 2, -1)], dim=1)
+        if head is None:
+            return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred])
+        with self._autocast(), th.no_grad():
+            prediction_inputs = head(query_trunk[:n_pred].detach()).float()
+        return Encodings(latents, positives, next_latents, targets, query_trunk.detach(), next_koopman, prediction_inputs)
 
     def _check_finite(self, name: str, value: th.Tensor) -> None:
         if not th.isfinite(value).all():
@@ -296,16 +330,17 @@ class RoboKoop(SAC):
             return th.exp(self.log_ent_coef.detach())
         return self.ent_coef_tensor
 
-    def _critic_and_auxiliary_update(self, batch, goal=None) -> tuple[th.Tensor, dict[str, float]]:
-        """Critic + auxiliary losses in one backward pass; returns the detached z_t for the actor.
+    def _critic_and_auxiliary_update(self, batch, goal=None) -> tuple[Encodings, dict[str, float]]:
+        """Critic + auxiliary losses in one backward pass; returns the encodings for the actor.
 
         ``goal``: this step's goal latent (the goal image is encoded once per step).
         """
-        latents, positives, next_latents, targets = self._encode(batch)
+        encodings = self._encode(batch)
+        latents, next_latents, targets = encodings.latents, encodings.next_latents, encodings.targets
         ent_coef = self._entropy_coefficient()
         actor, critic = self.policy.actor, self.policy.critic
         with th.no_grad():
-            next_actions, next_log_prob = actor.action_log_prob_from_features(next_latents, actor.lqr_gains(goal))
+            next_actions, next_log_prob = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains(goal))
             with self._autocast():
                 next_q = th.cat(self.policy.critic_target.q_values(next_latents, next_actions), dim=1)
             next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_log_prob.reshape(-1, 1)
@@ -316,7 +351,8 @@ class RoboKoop(SAC):
         losses = {"train/critic_loss": critic_loss}
         if self.aux_callback is not None:
             n_pred = targets.shape[0]
-            aux = self.aux_callback.losses(self.policy, latents, positives, batch.actions[:n_pred], targets, batch.mask[:n_pred])
+            aux = self.aux_callback.losses(self.policy, latents, encodings.positives, batch.actions[:n_pred], targets,
+                                           batch.mask[:n_pred], prediction_inputs=encodings.prediction_inputs)
             losses.update({f"train/{k}": v for k, v in aux.items()})
         total = sum(losses.values())
         for name, value in losses.items():
@@ -330,7 +366,7 @@ class RoboKoop(SAC):
         critic.optimizer.step()
         if "train/prediction_loss" in losses:
             self.policy.koopman_optimizer.step()
-        return latents.detach().float(), logs
+        return encodings, logs
 
     def _is_diagnostic_step(self) -> bool:
         return self._n_updates % self.diagnostics_interval == 0
@@ -357,14 +393,20 @@ class RoboKoop(SAC):
                 out.update({"diagnostics/gain_norm": gains[0].norm().item(), "diagnostics/b_norm": b.norm().item()})
         return out
 
-    def _actor_and_entropy_update(self, latents: th.Tensor, goal=None) -> dict[str, float]:
-        """Actor loss on detached latents (trains Koopman, Q, R, goal, std), then the temperature."""
+    def _actor_and_entropy_update(self, encodings: Encodings, goal=None) -> dict[str, float]:
+        """Actor loss on the detached encoder (trains Koopman, Q, R, goal, std and the own head), then the temperature."""
         actor, critic = self.policy.actor, self.policy.critic
+        critic_latents = encodings.latents.detach().float()
+        if actor.koopman_head is None:
+            latents = critic_latents
+        else:
+            with self._autocast():
+                latents = actor.koopman_head(encodings.query_trunk).float()
         gains = actor.lqr_gains(goal)
         actions, log_prob = actor.action_log_prob_from_features(latents, gains)
         log_prob = log_prob.reshape(-1, 1)
         with self._autocast():
-            q_pi = th.cat(critic.q_values(latents, actions), dim=1).min(dim=1, keepdim=True).values
+            q_pi = th.cat(critic.q_values(critic_latents, actions), dim=1).min(dim=1, keepdim=True).values
         actor_loss = (self._entropy_coefficient() * log_prob - q_pi).mean()
         self._check_finite("actor_loss", actor_loss)
         logs = self._actor_diagnostics(latents, gains) if self._is_diagnostic_step() else {}
@@ -384,9 +426,9 @@ class RoboKoop(SAC):
     def _gradient_step(self, batch_size: int) -> dict[str, float]:
         batch = self.replay_buffer.sample_sequences(batch_size, self.koopman_horizon, env=self._vec_normalize_env)
         goal = self.policy.actor.goal()
-        latents, logs = self._critic_and_auxiliary_update(batch, goal)
+        encodings, logs = self._critic_and_auxiliary_update(batch, goal)
         if self._n_updates % self.actor_update_freq == 0:
-            logs.update(self._actor_and_entropy_update(latents, goal))
+            logs.update(self._actor_and_entropy_update(encodings, goal))
         if self._n_updates % self.target_update_interval == 0:
             polyak_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
             polyak_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)

@@ -1,0 +1,61 @@
+"""Which precision a run uses: bfloat16 autocast only where the hardware runs it natively.
+
+bf16 halves the memory traffic of the encoder's convolutions and runs them on the CPU's
+bf16 units (AVX512_BF16, AMX) or a GPU's tensor cores. Without such units oneDNN emulates
+bf16 and a gradient step is about 2.4x slower than in fp32 (measured on an Ice Lake Xeon,
+issue 13), so ``bf16="auto"`` decides from what the processor reports, not from a timing.
+``torch.ops.mkldnn._is_mkldnn_bf16_supported()`` is not the signal: it is True wherever
+oneDNN can emulate bf16.
+"""
+
+from __future__ import annotations
+
+import torch as th
+
+#: x86 CPU flags (as /proc/cpuinfo spells them) that mean native bf16 arithmetic.
+NATIVE_BF16_CPU_FLAGS = ("avx512_bf16", "amx_bf16")
+
+
+def check_bf16_setting(setting: object) -> bool | str:
+    """The ``bf16`` argument, refused unless ``True``, ``False`` or ``"auto"``."""
+    if not (isinstance(setting, bool) or setting == "auto"):
+        raise ValueError(f"bf16 must be True, False or 'auto', got {setting!r}")
+    return setting
+
+
+def cpu_flags(path: str = "/proc/cpuinfo") -> set[str]:
+    """The flags of the first processor in ``/proc/cpuinfo`` (empty where there is no such file)."""
+    try:
+        with open(path) as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def cpu_has_native_bf16() -> tuple[bool, str]:
+    """Whether this CPU computes bf16 natively, and the evidence: torch's (private) probes, else the CPU flags."""
+    probes = [getattr(th.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    if all(callable(probe) for probe in probes):
+        try:
+            avx512_bf16, amx = (bool(probe()) for probe in probes)
+            return avx512_bf16 or amx, f"torch reports avx512_bf16={avx512_bf16}, amx={amx}"
+        except RuntimeError:
+            pass
+    found = sorted(set(NATIVE_BF16_CPU_FLAGS) & cpu_flags())
+    return bool(found), f"CPU flags: {', '.join(found) if found else 'no ' + ' / '.join(NATIVE_BF16_CPU_FLAGS)}"
+
+
+def resolve_bf16(setting: bool | str, device: th.device) -> tuple[bool, str]:
+    """``(use_bf16, why)`` for a ``bf16`` setting of ``True``, ``False`` or ``"auto"`` on ``device``."""
+    if check_bf16_setting(setting) == "auto":
+        if device.type == "cuda":
+            native = th.cuda.is_bf16_supported()
+            return native, f"auto: the GPU {'supports' if native else 'does not support'} bf16"
+        if device.type == "cpu":
+            native, why = cpu_has_native_bf16()
+            return native, f"auto: {why}"
+        return False, f"auto: no bf16 probe for device {device.type!r}, fp32"
+    return setting, f"forced by bf16={setting}"
