@@ -14,7 +14,7 @@ sys.path.insert(0, str(ROOT))
 from zoo_scripts import experiments  # noqa: E402
 
 
-@pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "sac", "init-constant-random"])
+@pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "sac", "init-constant-random", "robokoop-shared"])
 def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp_path, variant):
     algo, path = experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)
     entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-v0"]
@@ -26,12 +26,50 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
     assert algo == "robokoop" and entry["env_kwargs"] == base["env_kwargs"]
     policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the zoo evaluates this string the same way
     expected = {"dense": {"dynamics": "dense"}, "contrastive": {"controller": "mlp"},
-                "init-constant-random": {"mu_init": "constant", "omega_init": "random"}}.get(variant, {})
+                "init-constant-random": {"mu_init": "constant", "omega_init": "random", "actor_features": "shared"},
+                "robokoop-shared": {"actor_features": "shared"}}.get(variant, {})
     assert {k: policy_kwargs[k] for k in expected} == expected
     assert {k: v for k, v in policy_kwargs.items() if k not in expected} == eval(base["policy_kwargs"], {"dict": dict})
     callbacks = entry.get("callback", [])
     assert callbacks == ([{"sb3_robokoop.callbacks.AuxiliaryLossCallback": {"prediction_coef": 0.0}}] if variant == "contrastive"
                          else [])
+
+
+@pytest.mark.parametrize("variant", ["robokoop", "shared-latent", "per-step-control", "bf16"])
+def test_ladder_configs_are_the_state_profile_with_one_change(tmp_path, variant):
+    algo, path = experiments.variant_config(variant, "cartpole-swingup", "state", tmp_path)
+    entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-state-v0"]
+    base = yaml.safe_load((ROOT / "hyperparams" / "robokoop_state.yml").read_text())["RoboKoop/cartpole-swingup-state-v0"]
+    assert algo == "robokoop" and entry["policy"] == "MlpPolicy"
+    assert {k: v for k, v in entry.items() if k not in ("policy_kwargs", "bf16")} == {k: v for k, v in base.items()
+                                                                                    if k != "policy_kwargs"}
+    assert entry.get("bf16", False) is (variant == "bf16")
+    policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})
+    changed = {k: v for k, v in policy_kwargs.items() if k not in eval(base["policy_kwargs"], {"dict": dict})}
+    assert changed == experiments.LADDER_VARIANTS[variant].get("policy", {})
+    sac_algo, sac_path = experiments.variant_config("sac", "cartpole-swingup", "state", tmp_path)
+    assert sac_algo == "sac" and yaml.safe_load(sac_path.read_text()) == {
+        "RoboKoop/cartpole-swingup-state-v0": {"policy": "MlpPolicy", "n_timesteps": 12500}}  # all of SB3's defaults
+
+
+def test_random_action_return_is_the_mean_of_uniform_action_episodes(tmp_path, monkeypatch):
+    """Against an independent roll-out: gymnasium's own env, seeds 0..k-1, the action space seeded with 0."""
+    import gymnasium as gym
+
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    measured = experiments.random_action_return("cartpole-swingup", 2)
+    env = gym.make("RoboKoop/cartpole-swingup-state-v0")
+    env.action_space.seed(0)
+    returns = []
+    for seed in range(2):
+        env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total, done = total + reward, terminated or truncated
+        returns.append(total)
+    assert measured["mean"] == pytest.approx(np.mean(returns)) and measured["episodes"] == 2
+    assert json.loads((tmp_path / "random_returns.json").read_text())["cartpole-swingup/2"] == measured
 
 
 def test_iqm_is_the_25_percent_trimmed_mean():
@@ -71,16 +109,27 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
     assert len(calls) == sum(len(levels) for levels in experiments.PERTURBATIONS.values())
 
 
-def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatch):
+@pytest.mark.parametrize("pair", sorted(experiments.SAME_RUN.items()))
+def test_a_reused_run_has_the_same_configuration(tmp_path, pair):
+    """SAME_RUN's premise: the arm and the run standing for it train with the same hyperparameters and policy."""
     import inspect
 
     from sb3_robokoop.robokoop.policies import RoboKoopPolicy
 
-    defaults = inspect.signature(RoboKoopPolicy.__init__).parameters
-    assert (defaults["mu_init"].default, defaults["omega_init"].default) == ("constant", "increasing")  # what SAME_RUN assumes
+    (experiment, variant), (_, other) = pair
+    profile = "state" if experiment == "ladder" else "cpu"
+    entries = [next(iter(yaml.safe_load(experiments.variant_config(v, "cartpole-swingup", profile, tmp_path / v)[1]
+                                        .read_text()).values())) for v in (variant, other)]
+    kwargs = [eval(entry.pop("policy_kwargs"), {"dict": dict}) for entry in entries]
+    assert entries[0] == entries[1]
+    defaults = {k: p.default for k, p in inspect.signature(RoboKoopPolicy.__init__).parameters.items()}
+    assert {**defaults, **kwargs[0]} == {**defaults, **kwargs[1]}
+
+
+def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatch):
     monkeypatch.setattr(experiments, "RUNS", tmp_path)
     assert experiments.evaluations("init_ablation", "init-constant-increasing", 0) is None
-    robokoop = tmp_path / "sample_efficiency" / "robokoop" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    robokoop = tmp_path / "sample_efficiency" / "robokoop-shared" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     robokoop.mkdir(parents=True)
     np.savez(robokoop / "evaluations.npz", timesteps=np.array([1250]), results=np.full((1, 10), 7.0))
     reused = experiments.evaluations("init_ablation", "init-constant-increasing", 0)

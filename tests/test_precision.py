@@ -5,8 +5,7 @@ import pytest
 import torch as th
 
 import sb3_robokoop  # noqa: F401  (registers the ids)
-from sb3_robokoop import RoboKoop
-from sb3_robokoop import precision
+from sb3_robokoop import RoboKoop, precision
 from sb3_robokoop.precision import cpu_flags, cpu_has_native_bf16, resolve_bf16
 
 ICE_LAKE = "processor\t: 0\nflags\t\t: fpu sse2 avx2 avx512f avx512bw avx512_vnni\n"

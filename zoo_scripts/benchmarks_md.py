@@ -20,8 +20,9 @@ def _experiment_section(path: Path) -> str:
     data = json.loads(path.read_text())
     task, results = data["task"], data["results"]
     name = path.stem.rsplit("_" + task, 1)[0]
+    profile = "" if name == "ladder" else f" --profile {data['profile']}"  # the ladder always runs the state profile
     command = ("python zoo_scripts/experiments.py " + name.replace("_", "-") +
-               f" --env {task} --seeds {' '.join(map(str, data['seeds_planned']))} --profile {data['profile']}")
+               f" --env {task} --seeds {' '.join(map(str, data['seeds_planned']))}{profile}")
     lines = [f"## {name.replace('_', ' ').capitalize()}: {task}", "",
              f"`{command}`: budget {data['env_steps']} environment steps, evaluation every {data['eval_every_env_steps']} "
              f"environment steps over {data['eval_episodes']} episodes, profile `{data['profile']}`.", "",
@@ -34,8 +35,14 @@ def _experiment_section(path: Path) -> str:
             score = f"{row['final_mean']:.1f} (one seed; ± {row['final_episode_std']:.1f} over its episodes)"
         reached = ", ".join(f"{steps}" if steps >= data["env_steps"] else f"{steps} (partial)" for steps in row["final_env_steps"])
         lines.append(f"| {variant} | {len(row['seeds'])} ({len(data['seeds_planned'])}) | {reached} | {score} | {row['final_iqm']:.1f} |")
+    random = data.get("random_return")
+    if random:
+        lines.append(f"| random actions (no skill) | | | {random['mean']:.1f} ± {random['std']:.1f} over {random['episodes']} "
+                     "episodes | |")
     for label, (mean, std) in data["paper"].items():
         lines.append(f"| {label} | (published) | | {mean}{'' if std is None else f' ± {std}'} | |")
+    lines += _curve_table(data)
+    lines += _diagnostics_table(results)
     for variant, other in data["same_run"].items():
         lines += ["", f"`{variant}` is the configuration of `{other}`: that run's results stand for it."]
     if data["paper"]:
@@ -44,6 +51,39 @@ def _experiment_section(path: Path) -> str:
     if png.exists():
         lines += ["", f"![{name}](benchmarks/{png.name})"]
     return "\n".join(lines) + "\n"
+
+
+def _curve_table(data: dict) -> list[str]:
+    """Mean return over seeds at every evaluation, one row per variant."""
+    results = data["results"]
+    if not results:
+        return []
+    steps = sorted({s for row in results.values() for c in row["curves"] for s in c["env_steps"]})
+    lines = ["", "Mean evaluation return over the seeds run, by environment steps:", "",
+             "| variant | " + " | ".join(f"{s // 1000}k" for s in steps) + " |", "| --- |" + " --- |" * len(steps)]
+    for variant, row in results.items():
+        cells = []
+        for step in steps:
+            values = [c["mean_return"][c["env_steps"].index(step)] for c in row["curves"] if step in c["env_steps"]]
+            cells.append(f"{sum(values) / len(values):.0f}" + ("" if len(values) == len(row["curves"]) else "*")
+                         if values else "")
+        lines.append(f"| {variant} | " + " | ".join(cells) + " |")
+    lines += ["", "(* fewer seeds than the row's others had reached that step.)"]
+    return lines
+
+
+def _diagnostics_table(results: dict) -> list[str]:
+    """The actor's diagnostics at the end of each variant's runs (mean over seeds), where the runs logged them."""
+    rows = {variant: row["diagnostics"] for variant, row in results.items() if row.get("diagnostics")}
+    if not rows:
+        return []
+    tags = sorted({tag for diagnostics in rows.values() for tag in diagnostics})
+    lines = ["", "Diagnostics over the last tenth of training (mean over seeds; from the runs' TensorBoard logs):", "",
+             "| variant | " + " | ".join(tag.split("/")[-1].replace("_", " ") for tag in tags) + " |",
+             "| --- |" + " --- |" * len(tags)]
+    for variant, diagnostics in rows.items():
+        lines.append(f"| {variant} | " + " | ".join(f"{diagnostics[t]:.3g}" if t in diagnostics else "" for t in tags) + " |")
+    return lines
 
 
 def write_benchmarks_md() -> None:
@@ -55,7 +95,8 @@ def write_benchmarks_md() -> None:
     if compute.exists():
         parts.append("## Compute (`python zoo_scripts/benchmark_compute.py`)\n\n" + compute.read_text()
                      + "\n![prediction cost](benchmarks/prediction_cost.png)\n")
-    for path in sorted(BENCH.glob("sample_efficiency_*.json")) + sorted(BENCH.glob("init_ablation_*.json")):
+    experiments = ("ladder", "sample_efficiency", "init_ablation")
+    for path in [p for name in experiments for p in sorted(BENCH.glob(f"{name}_*.json"))]:
         parts.append(_experiment_section(path))
     eigen = BENCH / "eigenspectrum.json"
     if eigen.exists():

@@ -77,24 +77,34 @@ VARIANTS = {
     "dense": {"policy": {"dynamics": "dense"}},
     "contrastive": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0}},
 }
+#: Runs made before the actor had its own head (``actor_features="shared"``, the default until then):
+#: kept under their own names so that every published number keeps the configuration that made it.
+SHARED_LATENT_VARIANTS = {
+    "robokoop-shared": {"policy": {"actor_features": "shared"}},
+    "dense-shared": {"policy": {"dynamics": "dense", "actor_features": "shared"}},
+    "contrastive-shared": {"policy": {"controller": "mlp", "actor_features": "shared"}, "callback": {"prediction_coef": 0.0}},
+}
 #: Ablations of the state ladder, each one change from the default (``hyper``: algorithm arguments).
 LADDER_VARIANTS = {
     "robokoop": {},
-    "per-step-control": {"policy": {"control": "per_step"}},
-    "mlp-actor": {"policy": {"controller": "mlp"}},
+    "shared-latent": {"policy": {"actor_features": "shared"}},
     "own-head": {"policy": {"actor_features": "own_head"}},
+    "per-step-control": {"policy": {"actor_features": "shared", "control": "per_step"}},
+    "mlp-actor": {"policy": {"actor_features": "shared", "controller": "mlp"}},
     "bf16": {"hyper": {"bf16": True}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
             "state": ("robokoop_state.yml", "sac_state.yml")}
 #: The sample-efficiency comparison: the RoboKoop variants above and SB3 SAC.
-COMPARED = [*VARIANTS, "sac"]
-INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega}}
+COMPARED = [*VARIANTS, "sac", *SHARED_LATENT_VARIANTS]
+#: The initialisation ablation, run with the shared-latent actor (see SHARED_LATENT_VARIANTS).
+INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega, "actor_features": "shared"}}
                  for mu in ("constant", "learnable") for omega in ("increasing", "random")}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
-SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop")}
+SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
+            ("ladder", "robokoop"): ("ladder", "own-head")}
 
 
 def env_id(task: str, profile: str = "cpu") -> str:
@@ -119,7 +129,7 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         entry = sac
     else:
         algo = "robokoop"
-        spec = {**VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS}[variant]
+        spec = {**VARIANTS, **SHARED_LATENT_VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS}[variant]
         entry.update(spec.get("hyper", {}))
         if spec.get("policy"):
             extra = ", ".join(f"{k}={v!r}" for k, v in spec["policy"].items())
@@ -324,6 +334,8 @@ def cmd_init_ablation(args) -> None:
 def cmd_summary(args) -> None:
     summarise("sample_efficiency", args.variants, args)
     summarise("init_ablation", list(INIT_VARIANTS), args)
+    if (RUNS / "ladder").exists():
+        summarise("ladder", ["sac", *LADDER_VARIANTS], argparse.Namespace(**{**vars(args), "profile": "state"}))
 
 
 def final_model(experiment: str, variant: str, seed: int) -> Path | None:
@@ -362,13 +374,13 @@ def cmd_eigenspectrum(args) -> None:
 
     start = SpectralKoopman(128, 1).discrete_eigenvalues()  # RoboKoop's default initialisation, 128 complex modes
     add("initialisation", np.concatenate([start, start.conj()]), "SpectralKoopman(128, 1): mu = -0.2, omega_j = j pi")
-    for variant in ("robokoop", "dense"):
+    for variant in ("robokoop", "dense", "robokoop-shared", "dense-shared"):
         for seed in args.seeds:
             path = final_model("sample_efficiency", variant, seed)
             if path is None:
                 continue
             values = RoboKoop.load(path, device="cpu").policy.actor.dynamics.discrete_eigenvalues()
-            if variant == "robokoop":
+            if not variant.startswith("dense"):
                 values = np.concatenate([values, values.conj()])  # one eigenvalue per complex mode, and its conjugate
             add(f"{variant} seed {seed}", values, _shown(path))
     if len(eigen) == 1:

@@ -192,9 +192,10 @@ class RoboKoopPolicy(SACPolicy):
     :param q_init: initial diagonal of Q; :param r_init: initial diagonal of R.
     :param log_std_init: initial log standard deviation of the exploration noise.
     :param controller: ``"lqr"`` (RoboKoop) or ``"mlp"`` (contrastive-only ablation).
-    :param actor_features: ``"shared"``: the LQR acts on the encoder's latent, detached (the
-        actor shapes no features); ``"own_head"``: on the actor's own Linear + LayerNorm over
-        the detached encoder trunk, trained by the actor loss (CURL's and To-KPM's routing).
+    :param actor_features: ``"own_head"`` (default): the LQR acts on the actor's own Linear +
+        LayerNorm over the detached encoder trunk, trained by the actor loss (CURL's and
+        To-KPM's routing; chosen on the state ladder, README); ``"shared"``: on the encoder's
+        latent, detached (the actor shapes no features; this package's behaviour before).
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
@@ -229,7 +230,7 @@ class RoboKoopPolicy(SACPolicy):
         q_init: float = 1.0,
         r_init: float = 1.0,
         controller: str = "lqr",
-        actor_features: str = "shared",
+        actor_features: str = "own_head",
         koopman_lr: float = 1e-3,
         encoder_lr: float | None = None,
         augmentation_noise: float = 0.01,
