@@ -1,9 +1,13 @@
 """Small configurations shared by the tests."""
 
+from pathlib import Path
+
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecFrameStack
 
 from sb3_robokoop import RoboKoop
+
+ROOT = Path(__file__).resolve().parent.parent
 
 SMALL_POLICY = dict(features_extractor_kwargs=dict(crop_size=28, features_dim=32, num_filters=8), net_arch=[64, 64])
 

@@ -1,14 +1,68 @@
-"""Learning checks on the linear point mass (slow: run with `pytest -m slow`)."""
+"""Learning checks: does RoboKoop learn a task, by a bar that an agent without skill cannot pass.
+
+The default run has one (about two minutes): the state ladder's first rung, cartpole-swingup
+from states with the shipped state profile. The pixel point-mass checks are slow (`pytest -m slow`).
+"""
 
 import numpy as np
 import pytest
+import torch as th
+import yaml
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
+from sb3_robokoop import RoboKoop
 from sb3_robokoop.envs import LinearPointMass
-from tests.helpers import pixel_env, small_model
+from tests.helpers import ROOT, pixel_env, small_model
 
-#: Agent steps the learning check trains for; the README and the issue note quote it.
+#: Agent steps the pixel learning checks train for; the README and the issue note quote it.
 LEARNING_STEPS = 6000
+#: The state check: 2500 agent steps = 20k environment steps of cartpole-swingup (action repeat 8).
+STATE_STEPS = 2500
+#: Its bar. No skill scores 120 (uniform actions, measured below) to ~150 (a constant action) and the old
+#: shared-latent LQR actor 207 / 188 at this budget (seeds 0 / 1 of the ladder); SB3 SAC 245 / 197 / 287.
+STATE_BAR = 400.0
+
+
+def _episode_returns(policy, env, seeds):
+    returns = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total, done = total + reward, terminated or truncated
+        returns.append(total)
+    return np.array(returns)
+
+
+def test_robokoop_learns_cartpole_swingup_from_states_in_20k_env_steps():
+    threads = th.get_num_threads()
+    th.set_num_threads(1)  # the same arithmetic on every machine of this kind, whatever else runs
+    try:
+        trained, random, zero = _train_and_evaluate_state_cartpole()
+    finally:
+        th.set_num_threads(threads)
+    assert max(random.mean(), zero.mean()) < 0.5 * STATE_BAR  # the bar is far above no skill, on these very episodes
+    assert trained.mean() >= STATE_BAR, f"trained {trained.mean():.1f}, random {random.mean():.1f}, zero {zero.mean():.1f}"
+
+
+def _train_and_evaluate_state_cartpole():
+    import gymnasium as gym
+
+    entry = yaml.safe_load((ROOT / "hyperparams" / "robokoop_state.yml").read_text())["RoboKoop/cartpole-swingup-state-v0"]
+    hyper = {k: v for k, v in entry.items() if k not in ("policy", "n_timesteps", "policy_kwargs")}
+    env = make_vec_env("RoboKoop/cartpole-swingup-state-v0", n_envs=1, seed=0)
+    model = RoboKoop(entry["policy"], env, seed=0, device="cpu", policy_kwargs=eval(entry["policy_kwargs"], {"dict": dict}),
+                     **hyper)
+    model.learn(STATE_STEPS)
+    eval_env = gym.make("RoboKoop/cartpole-swingup-state-v0")
+    seeds = range(1000, 1010)
+    trained = _episode_returns(lambda obs: model.predict(obs, deterministic=True)[0], eval_env, seeds)
+    eval_env.action_space.seed(0)
+    random = _episode_returns(lambda obs: eval_env.action_space.sample(), eval_env, seeds)
+    zero = _episode_returns(lambda obs: np.zeros(1, dtype=np.float32), eval_env, seeds)
+    return trained, random, zero
 
 
 def lqr_return(episodes=20):
@@ -33,13 +87,15 @@ def _learn(**kwargs):
     return mean
 
 
+# On the point mass the zero action already scores 33.7 of the LQR's 48.3 and a position-only proportional
+# controller 45.0: only a bar of 95% of the LQR return (45.9) is above both.
 @pytest.mark.slow
-def test_robokoop_reaches_80_percent_of_the_true_state_lqr():
+def test_robokoop_reaches_95_percent_of_the_true_state_lqr():
     target = lqr_return()
-    assert _learn(prediction_batch_fraction=1.0) >= 0.8 * target
+    assert _learn(prediction_batch_fraction=1.0) >= 0.95 * target
 
 
 @pytest.mark.slow
 def test_cpu_profile_still_learns_the_linear_env():
     target = lqr_return()
-    assert _learn(bf16=True) >= 0.8 * target  # the CPU profile: bf16, prediction on a quarter of the batch
+    assert _learn(bf16=True) >= 0.95 * target  # the CPU profile: bf16, prediction on a quarter of the batch
