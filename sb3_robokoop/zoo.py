@@ -12,6 +12,11 @@ calls :func:`register_with_zoo`, which
 - lets the sampler merge its policy options into the YAML ``policy_kwargs`` (the zoo
   replaces ``policy_kwargs`` wholesale with a sampler's).
 
+- gives ``--algo robokoop`` a default ``-conf``: the bundled profile that fits the device
+  (``sb3_robokoop/hyperparams/robokoop_cpu.yml`` on a CPU, the paper's ``robokoop.yml``
+  with a GPU), where the zoo would look for ``hyperparams/robokoop.yml`` inside its own
+  package and fail; an explicit ``-conf`` wins, and the log says which file was used.
+
 ``zoo_scripts/train.py`` and ``enjoy.py`` call the same function, then the zoo's own entry points.
 ``train.py --checkpoint-dir DIR`` also calls :func:`use_atomic_checkpoints`.
 """
@@ -19,9 +24,22 @@ calls :func:`register_with_zoo`, which
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 _STATE: dict[str, Any] = {"policy_kwargs": {}}
+#: The hyperparameter files shipped with the package (package data).
+HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
+
+
+def default_config(device: str = "auto") -> tuple[Path, str]:
+    """The bundled RoboKoop profile for ``device`` and why: the paper's on a GPU, the CPU profile otherwise."""
+    import torch as th
+
+    gpu = th.cuda.is_available() if device == "auto" else str(device).startswith("cuda")
+    if gpu:
+        return HYPERPARAMS / "robokoop.yml", "a GPU is available: the paper's configuration"
+    return HYPERPARAMS / "robokoop_cpu.yml", "no GPU: the CPU profile"
 
 
 def convert_robokoop_params(params: dict[str, Any]) -> dict[str, Any]:
@@ -51,7 +69,14 @@ def sample_robokoop_params(trial, n_actions: int, n_envs: int, additional_args: 
 def _patch_experiment_manager(manager_class) -> None:
     if getattr(manager_class, "_robokoop_patched", False):
         return
-    original = manager_class._preprocess_hyperparams
+    original, original_init = manager_class._preprocess_hyperparams, manager_class.__init__
+
+    def __init__(self, *args, **kwargs):
+        original_init(self, *args, **kwargs)
+        if self.algo == "robokoop" and not kwargs.get("config"):
+            path, why = default_config(kwargs.get("device", "auto"))
+            self.config = str(path)
+            print(f"RoboKoop: no -conf given, using the bundled {path.name} ({why})")
 
     def _preprocess_hyperparams(self, hyperparams):
         out = original(self, hyperparams)
@@ -60,6 +85,7 @@ def _patch_experiment_manager(manager_class) -> None:
         _STATE["policy_kwargs"] = out[0].get("policy_kwargs", {})
         return out
 
+    manager_class.__init__ = __init__
     manager_class._preprocess_hyperparams = _preprocess_hyperparams
     manager_class._robokoop_patched = True
 

@@ -18,7 +18,7 @@ from zoo_scripts import experiments  # noqa: E402
 def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp_path, variant):
     algo, path = experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)
     entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-v0"]
-    base = yaml.safe_load((ROOT / "hyperparams" / "robokoop_cpu.yml").read_text())["RoboKoop/cartpole-swingup-v0"]
+    base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_cpu.yml").read_text())["RoboKoop/cartpole-swingup-v0"]
     assert entry["batch_size"] == base["batch_size"] and entry["n_timesteps"] == base["n_timesteps"]
     if variant == "sac":
         assert algo == "sac" and entry["env_kwargs"] == {"height": 64, "width": 64}  # SAC sees the crop-sized frames
@@ -39,7 +39,7 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
 def test_ladder_configs_are_the_state_profile_with_one_change(tmp_path, variant):
     algo, path = experiments.variant_config(variant, "cartpole-swingup", "state", tmp_path)
     entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-state-v0"]
-    base = yaml.safe_load((ROOT / "hyperparams" / "robokoop_state.yml").read_text())["RoboKoop/cartpole-swingup-state-v0"]
+    base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_state.yml").read_text())["RoboKoop/cartpole-swingup-state-v0"]
     assert algo == "robokoop" and entry["policy"] == "MlpPolicy"
     assert {k: v for k, v in entry.items() if k not in ("policy_kwargs", "bf16")} == {k: v for k, v in base.items()
                                                                                     if k != "policy_kwargs"}

@@ -50,7 +50,7 @@ def test_robokoop_learns_cartpole_swingup_from_states_in_20k_env_steps():
 def _train_and_evaluate_state_cartpole():
     import gymnasium as gym
 
-    entry = yaml.safe_load((ROOT / "hyperparams" / "robokoop_state.yml").read_text())["RoboKoop/cartpole-swingup-state-v0"]
+    entry = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_state.yml").read_text())["RoboKoop/cartpole-swingup-state-v0"]
     hyper = {k: v for k, v in entry.items() if k not in ("policy", "n_timesteps", "policy_kwargs")}
     env = make_vec_env("RoboKoop/cartpole-swingup-state-v0", n_envs=1, seed=0)
     model = RoboKoop(entry["policy"], env, seed=0, device="cpu", policy_kwargs=eval(entry["policy_kwargs"], {"dict": dict}),

@@ -36,10 +36,23 @@ def _zoo(*args, cwd):
 def trained(tmp_path_factory):
     work = tmp_path_factory.mktemp("zoo")
     (work / "tiny.yml").write_text(TINY_YAML)
-    _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "--eval-freq", "100", "--eval-episodes", "1",
-         "--save-replay-buffer", "--seed", "0", cwd=work)
+    out = _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "--eval-freq", "100", "--eval-episodes",
+               "1", "--save-replay-buffer", "--seed", "0", cwd=work)
+    assert "no -conf given" not in out and "Loading hyperparameters from: tiny.yml" in out  # an explicit -conf wins
     run = work / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     return work, run
+
+
+def test_without_conf_the_zoo_uses_the_bundled_profile_of_the_device(tmp_path):
+    """The design card's command, from a folder with no hyperparams/ of its own: the package's CPU profile on a CPU."""
+    import sb3_robokoop
+
+    out = _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-n", "20", "--eval-freq", "-1", "--seed", "0", cwd=tmp_path)
+    bundled = Path(sb3_robokoop.__file__).parent / "hyperparams" / "robokoop_cpu.yml"
+    assert "RoboKoop: no -conf given, using the bundled robokoop_cpu.yml (no GPU: the CPU profile)" in out
+    assert f"Loading hyperparameters from: {bundled}" in out
+    config = tmp_path / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1" / "RoboKoop-cartpole-swingup-v0" / "config.yml"
+    assert "crop_size=64" in config.read_text() and "batch_size" in config.read_text()
 
 
 def test_train_saves_final_best_and_buffer(trained):
@@ -168,7 +181,7 @@ def test_repository_scripts_and_video_recording(trained):
 def test_sac_baseline_config_runs_through_the_same_command(tmp_path):
     import yaml
 
-    with open(ROOT / "hyperparams" / "sac.yml") as f:
+    with open(ROOT / "sb3_robokoop" / "hyperparams" / "sac.yml") as f:
         entry = yaml.safe_load(f)[ENV_ID]
     entry.update(n_timesteps=60, buffer_size=200, learning_starts=40, batch_size=8, env_kwargs={"height": 40, "width": 40},
                  policy_kwargs="dict(net_arch=[32])")

@@ -23,7 +23,7 @@ LQR), ``dense`` (To-KPM-like dense Koopman, everything else equal), ``contrastiv
 CnnPolicy on the crop-sized frames), and for the ablation ``init-<mu>-<omega>``.
 
 The ladder (``ladder``) is the fast rung: RoboKoop ``MlpPolicy`` against SB3 SAC ``MlpPolicy``
-on the state ids (``RoboKoop/<task>-state-v0``, ``hyperparams/robokoop_state.yml``), with the
+on the state ids (``RoboKoop/<task>-state-v0``, ``sb3_robokoop/hyperparams/robokoop_state.yml``), with the
 actor's diagnostics (LQR gain norm, |B|, dt, the pre-tanh mean's spread against the
 exploration std, each loss's gradient norm at the encoder's last layer) read from each run's
 TensorBoard log. Its ``LADDER_VARIANTS`` are one change each from the default.
@@ -118,11 +118,11 @@ def _load_entry(config: Path, task: str, profile: str = "cpu") -> dict:
 
 
 def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tuple[str, Path]:
-    """Write the YAML of one variant (derived from hyperparams/) and return (algo, path)."""
+    """Write the YAML of one variant (derived from sb3_robokoop/hyperparams/) and return (algo, path)."""
     robokoop_file, sac_file = PROFILES[profile]
-    entry = _load_entry(ROOT / "hyperparams" / robokoop_file, task, profile)
+    entry = _load_entry(ROOT / "sb3_robokoop" / "hyperparams" / robokoop_file, task, profile)
     if variant == "sac":
-        algo, sac = "sac", _load_entry(ROOT / "hyperparams" / sac_file, task, profile)
+        algo, sac = "sac", _load_entry(ROOT / "sb3_robokoop" / "hyperparams" / sac_file, task, profile)
         if profile != "state":  # the crop-sized frames and RoboKoop's batch; the state baseline keeps SB3's defaults
             crop = 64 if profile == "cpu" else 84
             sac.update(env_kwargs={"height": crop, "width": crop}, batch_size=entry["batch_size"])

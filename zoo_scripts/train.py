@@ -1,4 +1,4 @@
-"""``rl_zoo3 train`` with RoboKoop registered; same arguments. Defaults ``-conf`` to hyperparams/robokoop.yml for robokoop.
+"""``rl_zoo3 train`` with RoboKoop registered; same arguments (``-conf`` defaults to the bundled profile, see sb3_robokoop.zoo).
 
 One flag more: ``--checkpoint-dir DIR [--checkpoint-freq N]`` checkpoints atomically to DIR
 every N environment steps (default 2500) and, when DIR already holds a checkpoint, resumes
@@ -7,7 +7,6 @@ from it exactly, so the same command starts a run and continues it after a crash
 
 import argparse
 import sys
-from pathlib import Path
 
 from sb3_robokoop.zoo import register_with_zoo, use_atomic_checkpoints
 
@@ -22,9 +21,6 @@ def main() -> None:
     ours, sys.argv[1:] = parser.parse_known_args(sys.argv[1:])
     if ours.checkpoint_dir:
         use_atomic_checkpoints(ours.checkpoint_dir, ours.checkpoint_freq)
-    args = sys.argv[1:]
-    if "robokoop" in args and not {"-conf", "--conf-file"} & set(args):
-        sys.argv += ["-conf", str(Path(__file__).resolve().parent.parent / "hyperparams" / "robokoop.yml")]
     train()
 
 

@@ -1,5 +1,5 @@
 # RoboKoop CPU profile: the paper's method and hyperparameters, sized for a laptop CPU.
-# Changes from hyperparams/robokoop.yml: 72 px frames cropped to 64, batch 64, bf16 autocast,
+# Changes from robokoop.yml: 72 px frames cropped to 64, batch 64, bf16 autocast,
 # and channels_last convolutions. n_timesteps counts agent steps (see robokoop.yml).
 
 default: &cpu
