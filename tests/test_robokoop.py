@@ -143,6 +143,18 @@ def test_mlp_policy_on_states():
     assert model.predict(env.reset(), deterministic=True)[0].shape == (1, 2)
 
 
+def test_mlp_policy_is_sized_for_states_unless_told():
+    env = make_vec_env(LinearPointMass, n_envs=1, seed=0, env_kwargs=dict(observation="state"))
+    model = RoboKoop("MlpPolicy", env, buffer_size=10, device="cpu")
+    assert model.policy.net_arch == [256, 256] and model.policy.encoder.features_dim == 64
+    assert [layer.out_features for layer in model.critic.qf0 if isinstance(layer, th.nn.Linear)] == [256, 256, 1]
+    sized = RoboKoop("MlpPolicy", env, buffer_size=10, device="cpu",
+                     policy_kwargs=dict(net_arch=[32], features_extractor_kwargs=dict(features_dim=16, hidden_dim=8)))
+    assert sized.policy.net_arch == [32] and sized.policy.encoder.features_dim == 16
+    assert RoboKoop("CnnPolicy", pixel_env(), buffer_size=10, device="cpu",
+                    policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28))).policy.net_arch == [1024, 1024]
+
+
 LOAD_SCRIPT = textwrap.dedent(
     """
     import sys, numpy as np

@@ -338,7 +338,16 @@ class CnnPolicy(RoboKoopPolicy):
 
 
 class MlpPolicy(RoboKoopPolicy):
-    """RoboKoop policy for state vectors (MLP encoder, multiplicative-noise augmentation)."""
+    """RoboKoop policy for state vectors (MLP encoder, multiplicative-noise augmentation).
 
-    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = KoopmanMlpEncoder, **kwargs: Any):
-        super().__init__(*args, features_extractor_class=features_extractor_class, **kwargs)
+    Sized for a state vector rather than a frame: Q networks [256, 256] (SB3 SAC's MlpPolicy
+    default) and 32 complex modes (``features_dim=64``) unless given. The pixel sizes (1024-wide
+    critic, 256 reals) made a 100k-step state cartpole run 24 min; these take 34 ms per gradient
+    step at one thread against 52 ms with 256 reals (README, "Choices the paper leaves open").
+    """
+
+    def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = KoopmanMlpEncoder,
+                 net_arch: list[int] | dict[str, list[int]] | None = None, features_extractor_kwargs: dict[str, Any] | None = None,
+                 **kwargs: Any):
+        super().__init__(*args, features_extractor_class=features_extractor_class, net_arch=net_arch or [256, 256],
+                         features_extractor_kwargs={"features_dim": 64, **(features_extractor_kwargs or {})}, **kwargs)
