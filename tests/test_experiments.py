@@ -160,15 +160,18 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     monkeypatch.setattr(experiments, "BENCH", tmp_path)
     monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
     monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
-    for experiment, variant, value in [("sample_efficiency", "robokoop", 7.0), ("init_ablation", "init-learnable-random", 3.0)]:
+    for experiment, variant, value in [("sample_efficiency", "robokoop-shared", 7.0), ("init_ablation", "init-learnable-random", 3.0)]:
         folder = tmp_path / "runs" / experiment / variant / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
         folder.mkdir(parents=True)
         np.savez(folder / "evaluations.npz", timesteps=np.array([1250, 2500]), results=np.full((2, 10), value))
     experiments.main(["summary", "--seeds", "0"])
     ablation = json.loads((tmp_path / "init_ablation_cartpole-swingup.json").read_text())
-    assert set(ablation["results"]) == {"init-constant-increasing", "init-learnable-random"}  # the default arm from robokoop
+    # the ablation's default arm is the shared-latent robokoop run
+    assert set(ablation["results"]) == {"init-constant-increasing", "init-learnable-random"}
     assert ablation["results"]["init-constant-increasing"]["final_mean"] == 7.0
-    assert ablation["same_run"] == {"init-constant-increasing": "sample_efficiency/robokoop"}
+    assert ablation["same_run"] == {"init-constant-increasing": "sample_efficiency/robokoop-shared"}
+    random = ablation["random_return"]
+    assert random == json.loads((tmp_path / "random_returns.json").read_text())["cartpole-swingup/10"]
     assert ablation["paper"]["init-constant-increasing (paper)"] == [874, None]
     assert json.loads((tmp_path / "sample_efficiency_cartpole-swingup.json").read_text())["paper"]["RoboKoop (paper)"] == [864, 4.2]
     experiments.main(["report"])
@@ -176,6 +179,8 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     assert "| init-learnable-random | 1 (1) | 20000 (partial) | 3.0 (one seed; ± 0.0 over its episodes) | 3.0 |" in report
     assert "| init-constant-increasing (paper) | (published) | | 874 | |" in report
     assert "| RoboKoop (paper) | (published) | | 864 ± 4.2 | |" in report
+    assert f"| random actions (no skill) | | | {random['mean']:.1f} ± {random['std']:.1f} over 10 episodes | |" in report
+    assert "| init-learnable-random | 3 | 3 |" in report  # the curve table: 3.0 at 10k and 20k env steps
 
 
 def test_the_ablation_trains_only_its_own_arms():
