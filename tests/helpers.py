@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecFrameStack
 
@@ -20,3 +21,16 @@ def small_model(env=None, seed=0, **kwargs):
     options = dict(learning_starts=50, batch_size=16, buffer_size=1000, policy_kwargs=SMALL_POLICY, seed=seed, device="cpu")
     options.update(kwargs)
     return RoboKoop("CnnPolicy", env if env is not None else pixel_env(seed), **options)
+
+
+def episode_returns(policy, env, seeds):
+    """Returns of one episode per seed of a Gymnasium env under ``policy(obs) -> action``."""
+    returns = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total, done = total + reward, terminated or truncated
+        returns.append(total)
+    return np.array(returns)

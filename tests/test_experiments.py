@@ -11,6 +11,7 @@ from scipy import stats
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from tests.helpers import episode_returns  # noqa: E402
 from zoo_scripts import experiments  # noqa: E402
 
 
@@ -60,15 +61,8 @@ def test_random_action_return_is_the_mean_of_uniform_action_episodes(tmp_path, m
     measured = experiments.random_action_return("cartpole-swingup", 2)
     env = gym.make("RoboKoop/cartpole-swingup-state-v0")
     env.action_space.seed(0)
-    returns = []
-    for seed in range(2):
-        env.reset(seed=seed)
-        total, done = 0.0, False
-        while not done:
-            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
-            total, done = total + reward, terminated or truncated
-        returns.append(total)
-    assert measured["mean"] == pytest.approx(np.mean(returns)) and measured["episodes"] == 2
+    returns = episode_returns(lambda obs: env.action_space.sample(), env, range(2))
+    assert measured["mean"] == pytest.approx(returns.mean()) and measured["episodes"] == 2
     assert json.loads((tmp_path / "random_returns.json").read_text())["cartpole-swingup/2"] == measured
 
 

@@ -90,15 +90,20 @@ def test_riccati_gradcheck():
     assert th.autograd.gradcheck(first_control, inputs)
 
 
-def test_zero_order_hold_equals_expm_of_augmented_system():
-    th.manual_seed(0)
-    model = SpectralKoopman(3, 2, mu_init="learnable", omega_init="random", dt_init=0.3)
+def _augmented_expm(model):
+    """SciPy's matrix exponential of dt [[K, L], [0, 0]]: the exact ZOH of the continuous system, and n."""
     lam = model.continuous_eigenvalues().detach().numpy().astype(np.complex128)
     control = (model.control_real + 1j * model.control_imag).detach().numpy().astype(np.complex128)
     n, m = control.shape
     augmented = np.zeros((n + m, n + m), dtype=np.complex128)
     augmented[:n, :n], augmented[:n, n:] = np.diag(lam), control
-    exp = scipy.linalg.expm(model.dt.item() * augmented)
+    return scipy.linalg.expm(model.dt.item() * augmented), n
+
+
+def test_zero_order_hold_equals_expm_of_augmented_system():
+    th.manual_seed(0)
+    model = SpectralKoopman(3, 2, mu_init="learnable", omega_init="random", dt_init=0.3)
+    exp, n = _augmented_expm(model)
     lam_bar, l_bar = model.discretize()
     np.testing.assert_allclose(np.diag(lam_bar.detach().numpy()), exp[:n, :n], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(l_bar.detach().numpy(), exp[:n, n:], rtol=1e-4, atol=1e-5)
@@ -108,12 +113,7 @@ def test_per_step_control_is_the_zero_order_hold_divided_by_dt():
     """``control="per_step"`` is the same ZOH system with L read per step: L_bar = expm(...)[:n, n:] / dt."""
     th.manual_seed(0)
     model = SpectralKoopman(3, 2, mu_init="learnable", omega_init="random", dt_init=0.3, control="per_step")
-    lam = model.continuous_eigenvalues().detach().numpy().astype(np.complex128)
-    control = (model.control_real + 1j * model.control_imag).detach().numpy().astype(np.complex128)
-    n, m = control.shape
-    augmented = np.zeros((n + m, n + m), dtype=np.complex128)
-    augmented[:n, :n], augmented[:n, n:] = np.diag(lam), control
-    exp = scipy.linalg.expm(model.dt.item() * augmented)
+    exp, n = _augmented_expm(model)
     _, l_bar = model.discretize()
     np.testing.assert_allclose(l_bar.detach().numpy(), exp[:n, n:] / model.dt.item(), rtol=1e-4, atol=1e-5)
 

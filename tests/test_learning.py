@@ -13,7 +13,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_robokoop import RoboKoop
 from sb3_robokoop.envs import LinearPointMass
-from tests.helpers import ROOT, pixel_env, small_model
+from tests.helpers import ROOT, episode_returns, pixel_env, small_model
 
 #: Agent steps the pixel learning checks train for; the README and the issue note quote it.
 LEARNING_STEPS = 6000
@@ -22,18 +22,6 @@ STATE_STEPS = 2500
 #: Its bar. No skill scores 120 (uniform actions, measured below) to ~150 (a constant action) and the old
 #: shared-latent LQR actor 207 / 188 at this budget (seeds 0 / 1 of the ladder); SB3 SAC 245 / 197 / 287.
 STATE_BAR = 400.0
-
-
-def _episode_returns(policy, env, seeds):
-    returns = []
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
-            total, done = total + reward, terminated or truncated
-        returns.append(total)
-    return np.array(returns)
 
 
 def test_robokoop_learns_cartpole_swingup_from_states_in_20k_env_steps():
@@ -58,10 +46,10 @@ def _train_and_evaluate_state_cartpole():
     model.learn(STATE_STEPS)
     eval_env = gym.make("RoboKoop/cartpole-swingup-state-v0")
     seeds = range(1000, 1010)
-    trained = _episode_returns(lambda obs: model.predict(obs, deterministic=True)[0], eval_env, seeds)
+    trained = episode_returns(lambda obs: model.predict(obs, deterministic=True)[0], eval_env, seeds)
     eval_env.action_space.seed(0)
-    random = _episode_returns(lambda obs: eval_env.action_space.sample(), eval_env, seeds)
-    zero = _episode_returns(lambda obs: np.zeros(1, dtype=np.float32), eval_env, seeds)
+    random = episode_returns(lambda obs: eval_env.action_space.sample(), eval_env, seeds)
+    zero = episode_returns(lambda obs: np.zeros(1, dtype=np.float32), eval_env, seeds)
     return trained, random, zero
 
 

@@ -134,6 +134,14 @@ def test_variants_train(kwargs):
         assert np.isfinite(model.closed_loop_spectral_radius())
 
 
+@pytest.mark.parametrize("actor_features", ["shared", "own_head"])
+def test_one_step_prediction_horizon_trains(actor_features):
+    """koopman_horizon=1 (the sampler's lower bound) has no far targets o_{t+2..}: the step must still run."""
+    model = small_model(koopman_horizon=1, policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
+    model.learn(80)
+    assert np.isfinite(model.logger.name_to_value["train/prediction_loss"])
+
+
 def test_mlp_policy_on_states():
     env = make_vec_env(LinearPointMass, n_envs=1, seed=0, env_kwargs=dict(observation="state"))
     model = RoboKoop("MlpPolicy", env, learning_starts=30, batch_size=16, buffer_size=500, device="cpu",
@@ -313,7 +321,7 @@ def test_cached_inference_gains_follow_every_parameter_change():
         actor.lqr.log_q.add_(0.5)
         changed = actor.lqr_gains()
         assert changed is not first and not th.equal(changed[0], first[0])
-        model.policy.key_encoder.head[0].weight.mul_(1.1)  # the goal encoding moves with the key encoder
+        model.policy.key_encoder.convs[0].weight.mul_(1.1)  # the goal encoding moves with the key encoder's trunk
         assert not th.equal(actor.lqr_gains()[1], changed[1])
     fresh = actor.lqr.gains(*actor.dynamics.linear_system(), actor.goal())
     th.testing.assert_close(actor.lqr_gains()[0].detach(), fresh[0].detach())

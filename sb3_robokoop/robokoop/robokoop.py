@@ -311,7 +311,7 @@ class RoboKoop(SAC):
                 koopman_keys = keys if head is None else head(key_trunk[batch_size:]).float()
         positives, next_latents = keys[:batch_size], keys[batch_size : 2 * batch_size]
         next_koopman, later = koopman_keys[-(batch_size + n_pred * (steps - 2)) :].split([batch_size, n_pred * (steps - 2)])
-        targets = th.cat([next_koopman[:n_pred, None], later.reshape(n_pred, steps - 2, -1)], dim=1)
+        targets = th.cat([next_koopman[:n_pred, None], later.reshape(n_pred, steps - 2, next_koopman.shape[-1])], dim=1)
         if head is None:
             return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred])
         with self._autocast(), th.no_grad():
