@@ -1,0 +1,3 @@
+RoboKoop/cartpole-swingup-state-v0:
+  n_timesteps: 12500
+  policy: MlpPolicy
