@@ -151,6 +151,18 @@ def test_mlp_policy_on_states():
     assert model.predict(env.reset(), deterministic=True)[0].shape == (1, 2)
 
 
+def test_adam_is_fused_where_torch_has_it_unless_told_otherwise():
+    from sb3_robokoop.robokoop.policies import fused_adam_available
+
+    model = small_model()
+    optimizers = [model.actor.optimizer, model.critic.optimizer, model.policy.koopman_optimizer]
+    expected = fused_adam_available(th.optim.Adam, th.device("cpu"))
+    assert all(group["fused"] is expected for opt in optimizers for group in opt.param_groups)
+    assert not fused_adam_available(th.optim.SGD, th.device("cpu"))
+    plain = small_model(policy_kwargs={**SMALL_POLICY, "optimizer_kwargs": {"fused": False}})
+    assert all(not group["fused"] for group in plain.actor.optimizer.param_groups)
+
+
 def test_mlp_policy_is_sized_for_states_unless_told():
     env = make_vec_env(LinearPointMass, n_envs=1, seed=0, env_kwargs=dict(observation="state"))
     model = RoboKoop("MlpPolicy", env, buffer_size=10, device="cpu")

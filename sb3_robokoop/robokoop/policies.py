@@ -42,6 +42,21 @@ CONTROLLERS = ("lqr", "mlp")
 ACTOR_FEATURES = ("shared", "own_head")
 
 
+def fused_adam_available(optimizer_class: type[th.optim.Optimizer], device: th.device) -> bool:
+    """Whether ``optimizer_class`` (Adam or AdamW) has a fused kernel on ``device`` in this torch.
+
+    Fused Adam made the CPU profile's gradient step 18% cheaper (0.484 vs 0.592 s, side by side
+    at one thread on an Intel Xeon with AMX; README). Used unless ``optimizer_kwargs`` say otherwise.
+    """
+    if optimizer_class not in (th.optim.Adam, th.optim.AdamW):
+        return False
+    try:
+        optimizer_class([th.zeros(1, device=device, requires_grad=True)], fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return False
+    return True
+
+
 class LQRActor(BasePolicy):
     """Squashed Gaussian actor whose mean is the finite-horizon LQR control ``u = -K z + k``.
 
@@ -291,16 +306,18 @@ class RoboKoopPolicy(SACPolicy):
         self.contrastive = ContrastiveHead(features_dim).to(self.device)
 
         lr = lr_schedule(1)
+        optimizer_kwargs = dict(self.optimizer_kwargs)
+        if fused_adam_available(self.optimizer_class, self.device):  # one kernel per step instead of one per tensor list
+            optimizer_kwargs.setdefault("fused", True)
         shared = ("features_extractor.", "goal_encoder.")
         actor_params = [p for name, p in self.actor.named_parameters() if not name.startswith(shared)]
-        self.actor.optimizer = self.optimizer_class(actor_params, lr=lr, **self.optimizer_kwargs)
+        self.actor.optimizer = self.optimizer_class(actor_params, lr=lr, **optimizer_kwargs)
         encoder_lr = opts["encoder_lr"] if opts["encoder_lr"] is not None else lr
         self.critic.optimizer = self.optimizer_class(
             [{"params": self.critic.q_parameters()},
              {"params": list(self.encoder.parameters()) + list(self.contrastive.parameters()), "lr": encoder_lr}],
-            lr=lr, **self.optimizer_kwargs)
-        self.koopman_optimizer = self.optimizer_class(self.actor.dynamics.parameters(), lr=opts["koopman_lr"],
-                                                      **self.optimizer_kwargs)
+            lr=lr, **optimizer_kwargs)
+        self.koopman_optimizer = self.optimizer_class(self.actor.dynamics.parameters(), lr=opts["koopman_lr"], **optimizer_kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
