@@ -1,21 +1,26 @@
 """RoboKoop: soft actor-critic with a contrastive spectral Koopman encoder and an LQR actor.
 
-One gradient step (``_gradient_step``), with every image encoded exactly once::
+One gradient step (``_gradient_step``), with every image encoded exactly once (h: the
+encoder's trunk features, the convolutions; z: its head's latent; y: the actor's own head
+on the detached trunk, the Koopman latent of the LQR, ``actor_features="own_head"``)::
 
-    o_t --crop--> encoder (grad) -------------> z_t ---------> critic loss, L_cst anchor, L_pred start
-    o_t --crop'-> key encoder (no grad) ------> z+            (L_cst positive)
-    o_{t+1..t+H} --crop--> key encoder -------> z_{t+1..t+H}  (critic target at t+1, L_pred targets)
+    o_t --crop--> encoder (grad) ---------> h_t -> z_t ------> critic loss, L_cst anchor
+                                             h_t.detach -> y_t  actor, L_pred start
+    o_t --crop'-> key encoder (no grad) ---> z+                (L_cst positive)
+    o_{t+1..t+H} --crop--> key encoder ----> z_{t+1}, y_{t+1..t+H}  (critic target, L_pred targets)
 
-    critic:  Q_i(z_t, u_t) vs r + gamma (1 - d) (min_i Q_targ,i(z_{t+1}, u') - alpha log pi(u'|z_{t+1}))
-    backward(critic + c_cst L_cst + c_pred L_pred)  -> Q nets, encoder, W, Koopman dynamics
-    actor:   u ~ tanh(N(-K z_t + k, sigma)), z_t detached;  loss = alpha log pi - min_i Q_i(z_t, u)
-             -> Koopman dynamics, Q, R, goal latent, sigma (the encoder gets no actor gradient)
+    critic:  Q_i(z_t, u_t) vs r + gamma (1 - d) (min_i Q_targ,i(z_{t+1}, u') - alpha log pi(u'|y_{t+1}))
+    backward(critic + c_cst L_cst + c_pred L_pred)  -> Q nets, encoder, W; Koopman dynamics (L_pred)
+    actor:   u ~ tanh(N(-K y_t + k, sigma));  loss = alpha log pi - min_i Q_i(z_t detached, u)
+             -> own head, Koopman dynamics, Q, R, goal latent, sigma (the encoder gets no actor gradient)
     alpha:   loss = -log alpha (log pi + target entropy)
     targets: Q_targ <- tau-EMA of Q (critic tau 0.01); key encoder <- EMA of encoder (encoder tau 0.05)
 
-The next action u' is taken from the key encoding of o_{t+1} (CURL encodes o_{t+1} a
-second time with the online encoder for it); the actor step uses z_t from before the
-critic's update (CURL re-encodes). Both save an encoder pass; the README lists them.
+With ``actor_features="shared"`` y is z itself (detached for the actor), and L_pred trains
+the encoder too. The next action u' is taken from the key encoder's features of o_{t+1}
+(CURL encodes o_{t+1} a second time with the online encoder for it); the actor step uses
+the features of o_t from before the critic's update (CURL re-encodes). Both save an
+encoder pass; the README lists them.
 """
 
 from __future__ import annotations
@@ -308,9 +313,9 @@ class RoboKoop(SAC):
             with th.no_grad():
                 key_trunk = key_encoder.trunk(key_input)
                 keys = key_encoder.project(key_trunk).float()
-                koopman_keys = keys if head is None else head(key_trunk[batch_size:]).float()
+                koopman_keys = keys[batch_size:] if head is None else head(key_trunk[batch_size:]).float()  # o_{t+1..}
         positives, next_latents = keys[:batch_size], keys[batch_size : 2 * batch_size]
-        next_koopman, later = koopman_keys[-(batch_size + n_pred * (steps - 2)) :].split([batch_size, n_pred * (steps - 2)])
+        next_koopman, later = koopman_keys.split([batch_size, n_pred * (steps - 2)])
         targets = th.cat([next_koopman[:n_pred, None], later.reshape(n_pred, steps - 2, next_koopman.shape[-1])], dim=1)
         if head is None:
             return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred])
