@@ -339,6 +339,24 @@ def test_cached_inference_gains_follow_every_parameter_change():
     th.testing.assert_close(actor.lqr_gains()[0].detach(), fresh[0].detach())
 
 
+def test_cached_gains_follow_the_key_encoders_ema_update():
+    """SB3's polyak_update writes the key (goal) encoder through .data, which bumps no version counter."""
+    from stable_baselines3.common.utils import polyak_update
+
+    model = small_model()
+    model.learn(60)
+    actor, policy = model.policy.actor, model.policy
+    with th.no_grad():
+        cached = actor.lqr_gains()
+        for p in policy.encoder.parameters():
+            p.add_(0.05)
+        polyak_update(policy.encoder.parameters(), policy.key_encoder.parameters(), 0.5)  # the goal encoder alone moves
+        after = actor.lqr_gains()
+        fresh = actor.lqr.gains(*actor.dynamics.linear_system(), actor.goal())
+    assert not th.equal(after[1], cached[1])
+    th.testing.assert_close(after[1], fresh[1])
+
+
 def test_eigenspectrum_callback_writes_a_picture(tmp_path):
     from sb3_robokoop.callbacks import EigenspectrumCallback
 

@@ -84,7 +84,7 @@ class LQRActor(BasePolicy):
         self.mlp_head = nn.Sequential(*create_mlp(features_dim, action_dim, [hidden_dim, hidden_dim])) if controller == "mlp" else None
         self.action_dist = SquashedDiagGaussianDistribution(action_dim)
         self.log_std_init = log_std_init
-        self._gains_cache: tuple[tuple, tuple[th.Tensor, th.Tensor]] | None = None  # inference only: (key, gains)
+        self._gains_cache: tuple[tuple[tuple, th.Tensor], tuple[th.Tensor, th.Tensor]] | None = None  # ((key, goal), gains)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -121,25 +121,32 @@ class LQRActor(BasePolicy):
         """``(K_0, k_0)`` of the current dynamics, Q, R and goal (None for the MLP controller).
 
         Solved once and shared by every latent of a batch. ``goal`` lets a gradient step
-        encode the goal image once for its critic target and its actor loss.
+        encode the goal image once for its critic target and its actor loss. At inference
+        the Riccati solution is reused while the dynamics, Q, R and the goal latent's value
+        are unchanged (see ``_gains_key``).
         """
         if self.mlp_head is not None:
             return None
         cacheable = goal is None and not th.is_grad_enabled()
-        if cacheable and self._gains_cache is not None and self._gains_cache[0] == self._gains_key():
-            return self._gains_cache[1]
+        goal = self.goal() if goal is None else goal
+        if cacheable and self._gains_cache is not None:
+            (versions, cached_goal), gains = self._gains_cache
+            if versions == self._gains_key() and th.equal(cached_goal, goal):
+                return gains
         with th.autocast(device_type=self.log_std.device.type, enabled=False):
             a_op, b = self.dynamics.linear_system()
-            gains = self.lqr.gains(a_op, b, self.goal() if goal is None else goal)
+            gains = self.lqr.gains(a_op, b, goal)
         if cacheable:
-            self._gains_cache = (self._gains_key(), gains)
+            self._gains_cache = ((self._gains_key(), goal.detach().clone()), gains)
         return gains
 
     def _gains_key(self) -> tuple:
-        """Identity and in-place version of every tensor the gains depend on (changes on any update or load)."""
-        tensors = [*self.dynamics.parameters(), *self.dynamics.buffers(), *self.lqr.parameters(), self.goal_latent,
-                   self.goal_observation, self.has_goal_observation, *self.goal_encoder.parameters(),
-                   *(self.koopman_head.parameters() if self.koopman_head is not None else ())]
+        """Identity and in-place version of the dynamics' and costs' tensors (optimiser steps and loads bump them).
+
+        The goal is compared by value instead: the goal encoder moves by ``polyak_update``, which writes
+        through ``.data`` and leaves the parameters' versions as they were.
+        """
+        tensors = [*self.dynamics.parameters(), *self.dynamics.buffers(), *self.lqr.parameters()]
         return tuple((id(t), t._version) for t in tensors)
 
     def mean_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
