@@ -83,6 +83,43 @@ def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr():
     np.testing.assert_allclose(action, low + 0.5 * (expected.numpy() + 1.0) * (high - low), rtol=1e-5, atol=1e-5)
 
 
+def test_critic_target_bootstraps_except_at_terminations():
+    """Against a hand assembly of r + gamma (1 - d) (min(Q1', Q2') - alpha log pi'), with the same sampled u'."""
+    model = small_model()
+    model.learn(60)
+    batch = model.replay_buffer.sample_sequences(8, model.koopman_horizon)
+    batch = batch._replace(dones=th.tensor([[1.0], [0.0]] * 4), rewards=th.arange(8.0).reshape(8, 1))
+    encodings = model._encode(batch)
+    th.manual_seed(3)
+    target = model._critic_target(encodings, batch)
+    th.manual_seed(3)
+    with th.no_grad():
+        actor = model.policy.actor
+        u, logp = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains())
+        q1, q2 = (q.squeeze(1) for q in model.policy.critic_target.q_values(encodings.next_latents, u))
+    alpha = float(th.exp(model.log_ent_coef))
+    for i in range(8):
+        if i % 2 == 0:  # terminal: the reward alone
+            assert target[i, 0].item() == float(i)
+        else:
+            bootstrap = min(q1[i].item(), q2[i].item()) - alpha * logp[i].item()
+            assert target[i, 0].item() == pytest.approx(i + 0.99 * bootstrap, rel=1e-5, abs=1e-5)
+
+
+def test_target_networks_are_exponential_moving_averages():
+    """After one gradient step: key = (1 - 0.05) key + 0.05 encoder and Q_targ = (1 - 0.01) Q_targ + 0.01 Q."""
+    model = small_model()
+    model.learn(60)
+    policy = model.policy
+    key_before = [p.detach().clone() for p in policy.key_encoder.parameters()]
+    target_before = [p.detach().clone() for p in policy.critic_target.q_parameters()]
+    model._gradient_step(16)
+    for old, key, online in zip(key_before, policy.key_encoder.parameters(), policy.encoder.parameters()):
+        th.testing.assert_close(key, 0.95 * old + 0.05 * online)
+    for old, target, online in zip(target_before, policy.critic_target.q_parameters(), policy.critic.q_parameters()):
+        th.testing.assert_close(target, 0.99 * old + 0.01 * online)
+
+
 def test_critic_and_auxiliary_losses_train_the_encoder():
     model = small_model()
     model.learn(60)

@@ -341,15 +341,9 @@ class RoboKoop(SAC):
         ``goal``: this step's goal latent (the goal image is encoded once per step).
         """
         encodings = self._encode(batch)
-        latents, next_latents, targets = encodings.latents, encodings.next_latents, encodings.targets
-        ent_coef = self._entropy_coefficient()
-        actor, critic = self.policy.actor, self.policy.critic
-        with th.no_grad():
-            next_actions, next_log_prob = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains(goal))
-            with self._autocast():
-                next_q = th.cat(self.policy.critic_target.q_values(next_latents, next_actions), dim=1)
-            next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_log_prob.reshape(-1, 1)
-            target_q = batch.rewards + (1 - batch.dones) * self.gamma * next_q
+        latents, targets = encodings.latents, encodings.targets
+        critic = self.policy.critic
+        target_q = self._critic_target(encodings, batch, goal)
         with self._autocast():
             current_q = critic.q_values(latents, batch.actions[:, 0])
         critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
@@ -372,6 +366,16 @@ class RoboKoop(SAC):
         if "train/prediction_loss" in losses:
             self.policy.koopman_optimizer.step()
         return encodings, logs
+
+    def _critic_target(self, encodings: Encodings, batch, goal=None) -> th.Tensor:
+        """``r + gamma (1 - d) (min_i Q_targ,i(z_{t+1}, u') - alpha log pi(u' | y_{t+1}))``, u' sampled; no bootstrap at a termination."""
+        actor = self.policy.actor
+        with th.no_grad():
+            next_actions, next_log_prob = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains(goal))
+            with self._autocast():
+                next_q = th.cat(self.policy.critic_target.q_values(encodings.next_latents, next_actions), dim=1)
+            next_q = next_q.min(dim=1, keepdim=True).values - self._entropy_coefficient() * next_log_prob.reshape(-1, 1)
+            return batch.rewards + (1 - batch.dones) * self.gamma * next_q
 
     def _is_diagnostic_step(self) -> bool:
         return self._n_updates % self.diagnostics_interval == 0
