@@ -35,6 +35,20 @@ def cpu_flags(path: str = "/proc/cpuinfo") -> set[str]:
     return set()
 
 
+def cpu_model_name(path: str = "/proc/cpuinfo") -> str:
+    """The processor's model name as /proc/cpuinfo gives it (``platform.processor()`` where there is none)."""
+    import platform
+
+    try:
+        with open(path) as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def cpu_has_native_bf16() -> tuple[bool, str]:
     """Whether this CPU computes bf16 natively, and the evidence: torch's (private) probes, else the CPU flags."""
     probes = [getattr(th.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]

@@ -1,6 +1,7 @@
 """Compute benchmarks, measured side by side in one run (medians of repeats, and ratios).
 
     python zoo_scripts/benchmark_compute.py [--repeats 15] [--quick]
+    python zoo_scripts/benchmark_compute.py --precision [--repeats 7]   # only 5., for this CPU's table
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
@@ -8,9 +9,12 @@
 2. latent prediction cost for horizons 5..512: spectral (Vandermonde, FFT), dense Koopman,
    MLP, GRU and Transformer dynamics of the same width: multiply-accumulates and wall time;
 3. replay memory per transition and sampling time against SB3's ReplayBuffer;
-4. environment throughput of DMCPixels against raw dm-control physics + render.
+4. environment throughput of DMCPixels against raw dm-control physics + render;
+5. the CPU profile's step in fp32 and bf16, with and without channels_last, side by side,
+   with the CPU's model name and whether it computes bf16 natively: which is fastest here.
 
-Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png.
+Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
+``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on.
 No number is asserted anywhere: this script prints what it measures.
 """
 
@@ -19,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 import time
 from datetime import date
 from pathlib import Path
@@ -38,6 +41,7 @@ from sb3_robokoop import RoboKoop
 from sb3_robokoop.buffers import SequenceReplayBuffer
 from sb3_robokoop.envs import DMCPixels
 from sb3_robokoop.koopman import DenseKoopman, SpectralKoopman
+from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
 CONFIGS = {
@@ -118,6 +122,27 @@ def curl_style_step(model: RoboKoop, batch_size: int) -> None:
     critic.optimizer.step()
     polyak_update(critic.q_parameters(), policy.critic_target.q_parameters(), model.tau)
     polyak_update(policy.encoder.parameters(), policy.key_encoder.parameters(), model.encoder_tau)
+
+
+def bench_precision(repeats: int) -> dict:
+    """The CPU profile's RoboKoop step in fp32 / bf16 x channels_last off / on, interleaved, medians."""
+    models = {}
+    for bf16 in (False, True):
+        for channels_last in (False, True):
+            th.manual_seed(0)
+            cfg = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=bf16, channels_last=channels_last)
+            models[f"{'bf16' if bf16 else 'fp32'}, channels_last {'on' if channels_last else 'off'}"] = robokoop_model(cfg)
+    times: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(repeats + 1):  # interleaved, so load on a shared machine falls on every setting alike
+        for name, model in models.items():
+            start = time.perf_counter()
+            model._gradient_step(64)
+            times[name].append(time.perf_counter() - start)
+    native, why = cpu_has_native_bf16()
+    steps = {name: float(np.median(values[1:])) for name, values in times.items()}
+    return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
+            "torch": th.__version__, "date": str(date.today()), "repeats": repeats, "step_s": steps,
+            "fastest": min(steps, key=steps.get)}
 
 
 def bench_gradient_steps(repeats: int) -> dict:
@@ -335,13 +360,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--quick", action="store_true", help="fewer repeats and horizons (a smoke run)")
+    parser.add_argument("--precision", action="store_true", help="only the fp32/bf16 x channels_last table of this CPU")
     args = parser.parse_args()
     repeats = 3 if args.quick else args.repeats
+    if args.precision:
+        result = bench_precision(repeats)
+        folder = OUT / "precision"
+        folder.mkdir(parents=True, exist_ok=True)
+        slug = "".join(c if c.isalnum() else "_" for c in result["cpu"]).strip("_")
+        (folder / f"{slug}.json").write_text(json.dumps(result, indent=1))
+        print(json.dumps(result, indent=1))
+        return
     horizons = [5, 64] if args.quick else [5, 16, 32, 64, 128, 256, 512]
     OUT.mkdir(exist_ok=True)
     report = {
         "date": str(date.today()),
-        "machine": f"{platform.processor() or platform.machine()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
+        "machine": f"{cpu_model_name()} (native bf16: {cpu_has_native_bf16()[0]}), {th.get_num_threads()} torch threads, "
+                   f"torch {th.__version__}",
         "command": "python zoo_scripts/benchmark_compute.py" + (" --quick" if args.quick else f" --repeats {repeats}"),
         "gradient_step": bench_gradient_steps(repeats),
         "prediction": bench_prediction(repeats, horizons),

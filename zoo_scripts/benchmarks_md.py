@@ -95,6 +95,19 @@ def write_benchmarks_md() -> None:
     if compute.exists():
         parts.append("## Compute (`python zoo_scripts/benchmark_compute.py`)\n\n" + compute.read_text()
                      + "\n![prediction cost](benchmarks/prediction_cost.png)\n")
+    precision = sorted((BENCH / "precision").glob("*.json"))
+    if precision:
+        lines = ["## Precision and memory layout per CPU (`python zoo_scripts/benchmark_compute.py --precision`)", "",
+                 "The CPU profile's RoboKoop gradient step (72 -> 64 px, batch 64), median seconds, the four settings "
+                 "interleaved in one run. `bf16: auto` picks bf16 only where the CPU computes it natively.", ""]
+        for path in precision:
+            data = json.loads(path.read_text())
+            lines += [f"**{data['cpu']}** (native bf16: {data['native_bf16']}; {data['bf16_evidence']}; {data['torch_threads']} "
+                      f"torch thread(s), torch {data['torch']}, {data['date']}, {data['repeats']} repeats)", "",
+                      "| setting | step (s) |", "| --- | --- |"]
+            lines += [f"| {name}{' (fastest)' if name == data['fastest'] else ''} | {step:.3f} |" for name, step in data["step_s"].items()]
+            lines.append("")
+        parts.append("\n".join(lines))
     experiments = ("ladder", "sample_efficiency", "init_ablation")
     for path in [p for name in experiments for p in sorted(BENCH.glob(f"{name}_*.json"))]:
         parts.append(_experiment_section(path))
