@@ -262,6 +262,36 @@ class _Discrete(gym.Env):
     action_space = gym.spaces.Discrete(3)
 
 
+def test_set_goal_retargets_the_lqr_without_training_and_survives_save_load(tmp_path):
+    from sb3_robokoop.robokoop.robokoop import GOAL_FRAME
+
+    model = small_model()
+    model.learn(60)
+    actor, obs = model.policy.actor, model.env.reset()
+    env_goal, env_action = actor.goal().clone(), model.predict(obs, deterministic=True)[0]
+    parameters = [p.detach().clone() for p in model.policy.parameters()]
+    new_goal = LinearPointMass(image_size=32).reset(seed=5)[0]  # the point mass where a reset put it, not at the origin
+    model.set_goal(new_goal)
+    assert model.goal_source == GOAL_FRAME and not th.equal(actor.goal(), env_goal)
+    moved = model.predict(obs, deterministic=True)[0]
+    assert not np.allclose(moved, env_action)
+    assert all(th.equal(a, b) for a, b in zip(parameters, model.policy.parameters()))  # no gradient step
+    model.save(tmp_path / "m.zip")
+    for env in (None, pixel_env(1)):  # with an env, its own goal image must not replace the frame
+        loaded = RoboKoop.load(tmp_path / "m.zip", env=env, device="cpu")
+        assert loaded.goal_source == GOAL_FRAME and th.equal(loaded.policy.actor.goal(), actor.goal())
+        np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], moved, rtol=1e-6)
+    model.set_goal(None)
+    assert model.goal_source == "goal image" and th.equal(actor.goal(), env_goal)
+    with pytest.raises(ValueError, match=r"shape \(32, 32, 3\)"):
+        model.set_goal(np.zeros((28, 28, 3), dtype=np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        model.set_goal(new_goal.astype(np.float32))
+    state = RoboKoop("MlpPolicy", make_vec_env(LinearPointMass, n_envs=1, env_kwargs=dict(observation="state")), buffer_size=10)
+    with pytest.raises(ValueError, match="image policy"):
+        state.set_goal(new_goal)
+
+
 def test_discrete_actions_are_refused():
     with pytest.raises(ValueError, match="continuous Box action space"):
         RoboKoop("CnnPolicy", make_vec_env(_Discrete, n_envs=1), device="cpu")

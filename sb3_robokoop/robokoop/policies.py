@@ -96,6 +96,10 @@ class LQRActor(BasePolicy):
         self.goal_observation.copy_(th.as_tensor(observation, dtype=th.float32))
         self.has_goal_observation.fill_(True)
 
+    def clear_goal_observation(self) -> None:
+        """Forget the goal image: the learnable latent is the goal again."""
+        self.has_goal_observation.fill_(False)
+
     def koopman_latent(self, encoder: BaseFeaturesExtractor, observations: th.Tensor) -> th.Tensor:
         """The latent z the LQR acts on for preprocessed observations: the encoder's, or the own head's on its trunk."""
         if self.koopman_head is None:

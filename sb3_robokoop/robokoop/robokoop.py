@@ -46,6 +46,9 @@ from sb3_robokoop.precision import check_bf16_setting, resolve_bf16
 from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
 from sb3_robokoop.validation import check_int
 
+#: ``goal_source`` of a goal given by ``RoboKoop.set_goal``.
+GOAL_FRAME = "goal frame (set_goal)"
+
 
 class Encodings(NamedTuple):
     """The encodings of one gradient step's batch (B samples, the first P also predicted H steps).
@@ -206,8 +209,33 @@ class RoboKoop(SAC):
             print(f"RoboKoop: {'bf16 autocast' if self.use_bf16 else 'fp32'} ({self.bf16_reason})")
         if self.ent_coef_optimizer is not None:
             self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.alpha_lr, betas=(self.alpha_beta, 0.999))
-        if self.env is not None:
+        if self.env is not None and self.goal_source != GOAL_FRAME:  # a set_goal frame survives save/load
             self._set_goal_from_env()
+
+    def set_goal(self, frame: np.ndarray | None) -> None:
+        """Make ``frame`` the LQR's target from now on, with no gradient step (``predict`` re-solves the Riccati recursion).
+
+        :param frame: a ``uint8`` frame ``(H, W, 3)`` laid out like the env's frames (what ``goal_image()``
+            returns), encoded by the key encoder like the env's goal image; ``None`` returns to the env's goal
+            image, or to the learned latent where the env has none. ``goal_source`` says which is in use,
+            and the frame is saved with the model.
+        """
+        actor = self.policy.actor
+        if frame is None:
+            actor.clear_goal_observation()
+            self.goal_source = "learned latent"
+            if self.env is not None:
+                self._set_goal_from_env()
+            return
+        if not self.policy.is_image_policy:
+            raise ValueError("set_goal needs an image policy (CnnPolicy); a state policy learns its goal latent")
+        frame = np.asarray(frame)
+        height, width = self.policy.observation_space.shape[1:]
+        if frame.dtype != np.uint8 or frame.shape != (height, width, 3):
+            raise ValueError(f"set_goal: frame must be a uint8 array of shape ({height}, {width}, 3), laid out like the env's "
+                             f"frames; got {frame.dtype} {frame.shape}")
+        actor.set_goal_observation(self.policy.goal_observation_from_frame(frame))
+        self.goal_source = GOAL_FRAME
 
     def _set_goal_from_env(self) -> None:
         """Encode the env's goal image as the LQR target when it offers one (``goal_image()``)."""
