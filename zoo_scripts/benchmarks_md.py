@@ -68,7 +68,8 @@ def _curve_table(data: dict) -> list[str]:
             cells.append(f"{sum(values) / len(values):.0f}" + ("" if len(values) == len(row["curves"]) else "*")
                          if values else "")
         lines.append(f"| {variant} | " + " | ".join(cells) + " |")
-    lines += ["", "(* fewer seeds than the row's others had reached that step.)"]
+    if any("*" in line for line in lines[5:]):
+        lines += ["", "(* fewer seeds than the row's others had reached that step.)"]
     return lines
 
 

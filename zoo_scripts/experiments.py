@@ -318,7 +318,10 @@ def summarise(experiment: str, variants: list[str], args) -> None:
     if results:
         reference = {name: mean for name, (mean, _) in report["paper"].items()}
         reference["random actions"] = report["random_return"]["mean"]
-        plot_curves(results, reference, BENCH / f"{experiment}_{args.env}.png", f"{args.env}: {experiment.replace('_', ' ')}")
+        # a variant that is another variant of this very plot (SAME_RUN) would only hide under it
+        shown = {v: row for v, row in results.items() if SAME_RUN.get((experiment, v), (None, None)) not in
+                 {(experiment, other) for other in results}}
+        plot_curves(shown, reference, BENCH / f"{experiment}_{args.env}.png", f"{args.env}: {experiment.replace('_', ' ')}")
 
 
 def cmd_ladder(args) -> None:
