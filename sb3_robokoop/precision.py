@@ -23,30 +23,28 @@ def check_bf16_setting(setting: object) -> bool | str:
     return setting
 
 
-def cpu_flags(path: str = "/proc/cpuinfo") -> set[str]:
-    """The flags of the first processor in ``/proc/cpuinfo`` (empty where there is no such file)."""
+def _cpuinfo_field(name: str, path: str) -> str | None:
+    """The value of the first ``name : value`` line of ``/proc/cpuinfo`` (None where there is no such file or line)."""
     try:
         with open(path) as f:
             for line in f:
-                if line.startswith("flags"):
-                    return set(line.split(":", 1)[1].split())
+                if line.startswith(name):
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return set()
+    return None
+
+
+def cpu_flags(path: str = "/proc/cpuinfo") -> set[str]:
+    """The flags of the first processor in ``/proc/cpuinfo`` (empty where there is no such file)."""
+    return set((_cpuinfo_field("flags", path) or "").split())
 
 
 def cpu_model_name(path: str = "/proc/cpuinfo") -> str:
     """The processor's model name as /proc/cpuinfo gives it (``platform.processor()`` where there is none)."""
     import platform
 
-    try:
-        with open(path) as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return _cpuinfo_field("model name", path) or platform.processor() or platform.machine()
 
 
 def cpu_has_native_bf16() -> tuple[bool, str]:
