@@ -31,7 +31,9 @@ class SequenceSamples(NamedTuple):
 
     ``observations`` (B, H+1, *obs_shape) in the stored dtype; ``actions`` (B, H, m);
     ``rewards`` and ``dones`` (B, 1) for the first transition (dones are terminations,
-    not timeouts); ``mask`` (B, H): 1 where ``o_{t+k}`` follows ``o_t`` in the same episode.
+    not timeouts); ``mask`` (B, H): 1 where ``o_{t+k+1}`` follows ``o_t`` in the same episode;
+    ``step_rewards`` and ``step_dones`` (B, H): those of every transition t+k, valid where ``mask`` is 1
+    (n-step returns, ``sb3_robokoop.returns``).
     """
 
     observations: th.Tensor
@@ -39,6 +41,8 @@ class SequenceSamples(NamedTuple):
     rewards: th.Tensor
     dones: th.Tensor
     mask: th.Tensor
+    step_rewards: th.Tensor
+    step_dones: th.Tensor
 
 
 class SequenceReplayBuffer(ReplayBuffer):
@@ -173,12 +177,15 @@ class SequenceReplayBuffer(ReplayBuffer):
         if env is not None:
             observations = env.normalize_obs(observations)
         to = self.to_torch
+        step_rewards, step_dones = self.rewards[slots[:, :-1]], self.dones[slots[:, :-1]]
         return SequenceSamples(
             observations=th.as_tensor(observations, device=self.device),
             actions=to(self.actions[slots[:, :-1]]),
-            rewards=to(self.rewards[starts, None]),
-            dones=to(self.dones[starts, None]),
+            rewards=to(step_rewards[:, :1]),
+            dones=to(step_dones[:, :1]),
             mask=to(mask.astype(np.float32)),
+            step_rewards=to(step_rewards * mask),
+            step_dones=to(step_dones * mask),
         )
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:

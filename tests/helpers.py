@@ -2,9 +2,10 @@
 
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecFrameStack
+from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
 from sb3_robokoop import RoboKoop
 
@@ -34,3 +35,53 @@ def episode_returns(policy, env, seeds):
             total, done = total + reward, terminated or truncated
         returns.append(total)
     return np.array(returns)
+
+
+class CountingTerminatingEnv(gym.Env):
+    """A state env that terminates at random (probability ``p_terminate`` per step) and is truncated after ``max_steps``.
+
+    Its observation is the number of observations it has emitted so far (over all episodes), so every observation
+    in a replay buffer names the step of the recorded history it came from; rewards are seeded normal draws.
+    """
+
+    def __init__(self, p_terminate: float = 0.15, max_steps: int = 6, seed: int = 0) -> None:
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.p_terminate, self.max_steps = p_terminate, max_steps
+        self._rng = np.random.default_rng(seed)
+        self._emitted = -1
+        self._steps = 0
+
+    def _observe(self) -> np.ndarray:
+        self._emitted += 1
+        return np.array([self._emitted], dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._steps = 0
+        return self._observe(), {}
+
+    def step(self, action):
+        self._steps += 1
+        terminated = bool(self._rng.random() < self.p_terminate)
+        truncated = self._steps >= self.max_steps and not terminated
+        return self._observe(), float(self._rng.normal()), terminated, truncated, {}
+
+
+def fill_from_terminating_env(buffer, n_steps, seed=0):
+    """Record ``n_steps`` random transitions of ``CountingTerminatingEnv`` (through SB3's DummyVecEnv) in ``buffer``.
+
+    Returns the history: for each observation index, ``(reward, terminated, truncated, next observation index)``.
+    """
+    env = DummyVecEnv([lambda: CountingTerminatingEnv(seed=seed)])
+    obs = env.reset()
+    history = {}
+    for _ in range(n_steps):
+        action = np.random.uniform(-1, 1, (1, 1)).astype(np.float32)
+        new_obs, reward, done, infos = env.step(action)
+        next_obs = infos[0]["terminal_observation"][None] if done[0] else new_obs
+        truncated = bool(infos[0].get("TimeLimit.truncated", False))
+        buffer.add(obs, next_obs, action, reward, done, infos)
+        history[int(obs[0, 0])] = (float(reward[0]), bool(done[0]) and not truncated, truncated, int(next_obs[0, 0]))
+        obs = new_obs
+    return history

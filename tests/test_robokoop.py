@@ -15,6 +15,7 @@ from stable_baselines3.common.vec_env import VecFrameStack
 from sb3_robokoop import RoboKoop
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
 from sb3_robokoop.envs import LinearPointMass
+from sb3_robokoop.returns import NStepReturns
 from tests.helpers import SMALL_POLICY, pixel_env, small_model
 
 
@@ -88,10 +89,11 @@ def test_critic_target_bootstraps_except_at_terminations():
     model = small_model()
     model.learn(60)
     batch = model.replay_buffer.sample_sequences(8, model.koopman_horizon)
-    batch = batch._replace(dones=th.tensor([[1.0], [0.0]] * 4), rewards=th.arange(8.0).reshape(8, 1))
     encodings = model._encode(batch)
+    dones = th.tensor([[1.0], [0.0]] * 4)
+    returns = NStepReturns(th.arange(8.0).reshape(8, 1), 0.99 * (1 - dones), th.ones(8, dtype=th.long))
     th.manual_seed(3)
-    target = model._critic_target(encodings, batch)
+    target = model._critic_target(encodings, returns)
     th.manual_seed(3)
     with th.no_grad():
         actor = model.policy.actor

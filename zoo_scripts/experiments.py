@@ -93,11 +93,15 @@ LADDER_VARIANTS = {
     "mlp-actor": {"policy": {"actor_features": "shared", "controller": "mlp"}},
     "bf16": {"hyper": {"bf16": True}},
 }
+#: Ablations run on both the state ladder and pixels (``sample-efficiency --variants n-step-3``).
+SHARED_ABLATIONS = {
+    "n-step-3": {"hyper": {"n_step": 3}},
+}
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
             "state": ("robokoop_state.yml", "sac_state.yml")}
 #: The sample-efficiency comparison: the RoboKoop variants above and SB3 SAC.
-COMPARED = [*VARIANTS, "sac", *SHARED_LATENT_VARIANTS]
+COMPARED = [*VARIANTS, "sac", *SHARED_LATENT_VARIANTS, *SHARED_ABLATIONS]
 #: The initialisation ablation, run with the shared-latent actor (see SHARED_LATENT_VARIANTS).
 INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega, "actor_features": "shared"}}
                  for mu in ("constant", "learnable") for omega in ("increasing", "random")}
@@ -129,7 +133,7 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         entry = sac
     else:
         algo = "robokoop"
-        spec = {**VARIANTS, **SHARED_LATENT_VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS}[variant]
+        spec = {**VARIANTS, **SHARED_LATENT_VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS, **SHARED_ABLATIONS}[variant]
         entry.update(spec.get("hyper", {}))
         if spec.get("policy"):
             extra = ", ".join(f"{k}={v!r}" for k, v in spec["policy"].items())
@@ -488,7 +492,7 @@ def main(argv=None) -> None:
         p = sub.add_parser(name)
         p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-        arms = {"init-ablation": list(INIT_VARIANTS), "ladder": ["sac", *LADDER_VARIANTS]}.get(name, COMPARED)
+        arms = {"init-ablation": list(INIT_VARIANTS), "ladder": ["sac", *LADDER_VARIANTS, *SHARED_ABLATIONS]}.get(name, COMPARED)
         p.add_argument("--variants", nargs="+", default=arms, choices=arms,
                        help="the runs to train or read (default: all of them)")
         p.add_argument("--profile", default="cpu", choices=["cpu", "paper"])

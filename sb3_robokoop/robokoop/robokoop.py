@@ -7,9 +7,10 @@ on the detached trunk, the Koopman latent of the LQR, ``actor_features="own_head
     o_t --crop--> encoder (grad) ---------> h_t -> z_t ------> critic loss, L_cst anchor
                                              h_t.detach -> y_t  actor, L_pred start
     o_t --crop'-> key encoder (no grad) ---> z+                (L_cst positive)
-    o_{t+1..t+H} --crop--> key encoder ----> z_{t+1}, y_{t+1..t+H}  (critic target, L_pred targets)
+    o_{t+n}, o_{t+1..t+H} --crop--> key encoder --> z_{t+n}, y_{t+1..t+H}  (critic target, L_pred targets)
 
-    critic:  Q_i(z_t, u_t) vs r + gamma (1 - d) (min_i Q_targ,i(z_{t+1}, u') - alpha log pi(u'|y_{t+1}))
+    critic:  Q_i(z_t, u_t) vs G_t + gamma^n (1 - d) (min_i Q_targ,i(z_{t+n}, u') - alpha log pi(u'|y_{t+n}))
+             (G_t = sum_{k<n} gamma^k r_{t+k}; n = ``n_step``, 1 by default: SAC's r_t + gamma (1 - d) ...)
     backward(critic + c_cst L_cst + c_pred L_pred)  -> Q nets, encoder, W; Koopman dynamics (L_pred)
     actor:   u ~ tanh(N(-K y_t + k, sigma));  loss = alpha log pi - min_i Q_i(z_t detached, u)
              -> own head, Koopman dynamics, Q, R, goal latent, sigma (the encoder gets no actor gradient)
@@ -43,6 +44,7 @@ from stable_baselines3.sac import SAC
 from sb3_robokoop.buffers import SequenceReplayBuffer
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
 from sb3_robokoop.precision import check_bf16_setting, resolve_bf16
+from sb3_robokoop.returns import NStepReturns, n_step_returns
 from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
 from sb3_robokoop.validation import check_int
 
@@ -54,7 +56,7 @@ class Encodings(NamedTuple):
     """The encodings of one gradient step's batch (B samples, the first P also predicted H steps).
 
     ``latents`` z_t (B, 2n, with grad: the critic's input), ``positives`` z+ and ``next_latents``
-    z_{t+1} (B, 2n, key encoder); in the Koopman latent the LQR acts on (the encoder's, or the
+    z_{t+n'} (B, 2n, key encoder; o_{t+1} with the one-step target); in the Koopman latent the LQR acts on (the encoder's, or the
     actor's own head's): ``next_koopman`` (B, 2n) for the next action, ``targets``
     z_{t+1..t+H} (P, H, 2n) and ``prediction_inputs`` z_t (P, 2n) of the prediction loss;
     ``query_trunk``: the detached trunk features of o_t for the own head (None without one).
@@ -91,6 +93,8 @@ class RoboKoop(SAC):
     :param ent_coef: ``"auto_0.1"``: learned temperature starting at 0.1.
     :param encoder_tau: key-encoder EMA (0.05).
     :param koopman_horizon: H, the number of predicted latent steps in L_pred (5).
+    :param n_step: n of the critic's n-step target (1: SAC's one-step target; at most H, since the
+        buffer's H-step sequences carry the rewards; ``sb3_robokoop.returns``).
     :param koopman_coef: weight of L_pred, the paper's Koopman fit coefficient (0.1).
     :param contrastive_coef: weight of L_cst (1.0).
     :param auxiliary_losses: install the default ``AuxiliaryLossCallback`` in ``learn`` when
@@ -130,6 +134,7 @@ class RoboKoop(SAC):
         target_entropy: str | float = "auto",
         encoder_tau: float = 0.05,
         koopman_horizon: int = 5,
+        n_step: int = 1,
         koopman_coef: float = 0.1,
         contrastive_coef: float = 1.0,
         auxiliary_losses: bool = True,
@@ -148,8 +153,12 @@ class RoboKoop(SAC):
         _init_setup_model: bool = True,
     ) -> None:
         for name, value in (("koopman_horizon", koopman_horizon), ("actor_update_freq", actor_update_freq),
-                            ("batch_size", batch_size)):
+                            ("batch_size", batch_size), ("n_step", n_step)):
             check_int(name, value)
+        if n_step > koopman_horizon:
+            raise ValueError(f"n_step must be in [1, koopman_horizon={koopman_horizon}] (the sampled sequences' length), "
+                             f"got {n_step}")
+        self.n_step = n_step
         for name, value in (("encoder_tau", encoder_tau), ("tau", tau)):
             if not 0.0 < value <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {value!r}")
@@ -321,18 +330,26 @@ class RoboKoop(SAC):
         """How many samples of a batch get the H-step prediction loss (``prediction_batch_fraction``)."""
         return max(1, round(batch_size * self.prediction_batch_fraction))
 
-    def _encode(self, batch) -> Encodings:
+    def _encode(self, batch, bootstrap_index: th.Tensor | None = None) -> Encodings:
         """Encode each image of the batch once (see ``Encodings``).
 
         The prediction targets z_{t+1..t+H} are those of the first P = ``prediction_batch_size(B)``
-        samples; every encoding but z_t comes from the key encoder.
+        samples; every encoding but z_t comes from the key encoder. ``bootstrap_index`` (B,): the step
+        n' of the critic target's o_{t+n'} in each sequence (None: 1, the one-step target); with n' = 1
+        its encodings double as the first prediction targets.
         """
         observations = batch.observations
-        batch_size, steps = observations.shape[:2]
+        batch_size = observations.shape[0]
         n_pred = self.prediction_batch_size(batch_size)
         dtype = th.bfloat16 if self.use_bf16 else th.float32
         query_input = self.policy.augment(observations[:, 0], dtype)
-        key_images = [observations[:, 0], observations[:, 1], observations[:n_pred, 2:].flatten(0, 1)]
+        one_step = bootstrap_index is None or bool((bootstrap_index == 1).all())
+        if one_step:
+            bootstrap, later = observations[:, 1], observations[:n_pred, 2:]
+        else:
+            bootstrap = observations[th.arange(batch_size, device=observations.device), bootstrap_index]
+            later = observations[:n_pred, 1:]
+        key_images = [observations[:, 0], bootstrap, later.flatten(0, 1)]
         key_input = self.policy.augment(th.cat(key_images), dtype)
         encoder, key_encoder, head = self.policy.encoder, self.policy.key_encoder, self.policy.actor.koopman_head
         with self._autocast():
@@ -343,8 +360,9 @@ class RoboKoop(SAC):
                 keys = key_encoder.project(key_trunk).float()
                 koopman_keys = keys[batch_size:] if head is None else head(key_trunk[batch_size:]).float()  # o_{t+1..}
         positives, next_latents = keys[:batch_size], keys[batch_size : 2 * batch_size]
-        next_koopman, later = koopman_keys.split([batch_size, n_pred * (steps - 2)])
-        targets = th.cat([next_koopman[:n_pred, None], later.reshape(n_pred, steps - 2, next_koopman.shape[-1])], dim=1)
+        next_koopman, later = koopman_keys.split([batch_size, len(key_input) - 2 * batch_size])
+        later = later.reshape(n_pred, -1, next_koopman.shape[-1])
+        targets = th.cat([next_koopman[:n_pred, None], later], dim=1) if one_step else later
         if head is None:
             return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred])
         with self._autocast(), th.no_grad():
@@ -368,10 +386,11 @@ class RoboKoop(SAC):
 
         ``goal``: this step's goal latent (the goal image is encoded once per step).
         """
-        encodings = self._encode(batch)
+        returns = n_step_returns(batch.step_rewards, batch.step_dones, batch.mask, self.gamma, self.n_step)
+        encodings = self._encode(batch, returns.bootstrap_index)
         latents, targets = encodings.latents, encodings.targets
         critic = self.policy.critic
-        target_q = self._critic_target(encodings, batch, goal)
+        target_q = self._critic_target(encodings, returns, goal)
         with self._autocast():
             current_q = critic.q_values(latents, batch.actions[:, 0])
         critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
@@ -395,15 +414,16 @@ class RoboKoop(SAC):
             self.policy.koopman_optimizer.step()
         return encodings, logs
 
-    def _critic_target(self, encodings: Encodings, batch, goal=None) -> th.Tensor:
-        """``r + gamma (1 - d) (min_i Q_targ,i(z_{t+1}, u') - alpha log pi(u' | y_{t+1}))``, u' sampled; no bootstrap at a termination."""
+    def _critic_target(self, encodings: Encodings, returns: NStepReturns, goal=None) -> th.Tensor:
+        """``G_t + gamma^n' (1 - d) (min_i Q_targ,i(z_{t+n'}, u') - alpha log pi(u' | y_{t+n'}))``, u' sampled; no
+        bootstrap at a termination (``returns``: ``n_step_returns`` of the batch)."""
         actor = self.policy.actor
         with th.no_grad():
             next_actions, next_log_prob = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains(goal))
             with self._autocast():
                 next_q = th.cat(self.policy.critic_target.q_values(encodings.next_latents, next_actions), dim=1)
             next_q = next_q.min(dim=1, keepdim=True).values - self._entropy_coefficient() * next_log_prob.reshape(-1, 1)
-            return batch.rewards + (1 - batch.dones) * self.gamma * next_q
+            return returns.returns + returns.discounts * next_q
 
     def _is_diagnostic_step(self) -> bool:
         return self._n_updates % self.diagnostics_interval == 0
