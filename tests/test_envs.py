@@ -217,3 +217,56 @@ def test_external_force_replaces_actions_with_probability_p():
 def test_bad_input_raises_value_error_naming_the_parameter(build, match):
     with pytest.raises(ValueError, match=match):
         build()
+
+
+def _brightest(channel):
+    """(x, y) in the env's coordinates of the brightest pixel of a channel (the image spans [-1.5, 1.5], y up)."""
+    row, col = np.unravel_index(np.argmax(channel), channel.shape)
+    size = channel.shape[0]
+    return np.array([(col + 0.5) / size * 3.0 - 1.5, 1.5 - (row + 0.5) / size * 3.0])
+
+
+def test_point_mass_goal_sets_reward_optimal_action_and_goal_image():
+    goal = (0.6, -0.9)
+    env = LinearPointMass(image_size=64, goal=goal)
+    env.reset(seed=3)
+    start = env.state.copy()
+    # reward: the exponential of minus the stage cost of the error from the goal at rest, by hand
+    u = np.array([0.25, -0.5])  # exact in float32
+    error = start - np.array([0.6, -0.9, 0.0, 0.0])
+    expected = np.exp(-(error @ np.diag([1.0, 1.0, 0.1, 0.1]) @ error + 0.1 * u @ u))
+    assert env.step(u.astype(np.float32))[1] == pytest.approx(expected, rel=1e-12)
+    # the LQR from the true state drives the mass onto the goal; the origin's controller does not
+    env.reset(seed=3)
+    for _ in range(env.max_steps):
+        env.step(env.optimal_action())
+    assert env.distance_to_goal() < 0.02
+    origin = LinearPointMass(image_size=64)
+    origin.reset(seed=3)
+    for _ in range(origin.max_steps):
+        origin.step(origin.optimal_action())
+    assert np.linalg.norm(origin.state[:2] - np.array(goal)) > 1.0
+    # the goal image shows the mass (red) resting on the goal, the marker (green) on the goal too
+    image = env.goal_image()
+    np.testing.assert_allclose(_brightest(image[..., 0]), goal, atol=3.0 / 64)
+    np.testing.assert_allclose(_brightest(image[..., 1]), goal, atol=3.0 / 64)
+    # goal_image(g): the mass at g, the marker where the env draws it
+    other = env.goal_image((-1.0, 1.0))
+    np.testing.assert_allclose(_brightest(other[..., 0]), (-1.0, 1.0), atol=3.0 / 64)
+    np.testing.assert_allclose(_brightest(other[..., 1]), goal, atol=3.0 / 64)
+
+
+def test_point_mass_without_goal_marker_renders_the_mass_alone():
+    shown, hidden = LinearPointMass(goal=(1.0, 1.0)), LinearPointMass(goal=(1.0, 1.0), show_goal=False)
+    for env in (shown, hidden):
+        env.reset(seed=0)
+    assert shown._obs()[..., 1:].max() > 100 and hidden._obs()[..., 1:].max() == 0
+    np.testing.assert_array_equal(shown._obs()[..., 0], hidden._obs()[..., 0])
+    # without the marker the frames do not depend on the goal: only goal_image() carries it
+    np.testing.assert_array_equal(hidden._obs(), LinearPointMass(show_goal=False)._render_state(hidden.state))
+
+
+@pytest.mark.parametrize("goal", [(2.0, 0.0), (0.0,), (np.nan, 0.0)])
+def test_point_mass_goal_outside_the_square_is_refused(goal):
+    with pytest.raises(ValueError, match="goal must be an \\(x, y\\) pair inside"):
+        LinearPointMass(goal=goal)

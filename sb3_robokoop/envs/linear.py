@@ -20,17 +20,23 @@ from sb3_robokoop.validation import check_int
 
 
 class LinearPointMass(gym.Env):
-    """Drive a damped 2-D point mass to the origin from pixels.
+    """Drive a damped 2-D point mass to a goal position (the origin by default) from pixels.
 
-    Reward per step: ``exp(-(s^T Q s + u^T R u))`` in (0, 1], the exponential of the
-    negative LQR stage cost, so the return is positive (0..``max_steps``) and the LQR
-    controller that minimises the quadratic cost is the natural optimum.
+    Reward per step: ``exp(-(e^T Q e + u^T R u))`` in (0, 1] with ``e = s - (g_x, g_y, 0, 0)``,
+    the exponential of the negative LQR stage cost, so the return is positive
+    (0..``max_steps``) and the LQR controller that minimises the quadratic cost is the
+    natural optimum. The dynamics have no drift in position, so every goal at rest is an
+    equilibrium under ``u = 0`` and the same gain ``K`` tracks any goal: ``u = -K e``.
 
     :param image_size: side of the square ``uint8`` frame ``(size, size, 3)``.
     :param max_steps: episode length (ends by truncation).
     :param dt: integration step.
     :param damping: velocity damping per step, in [0, 1).
     :param observation: ``"pixels"`` or ``"state"`` (the true state, for MlpPolicy checks).
+    :param goal: ``(x, y)`` of the goal, inside the rendered square [-1.5, 1.5]^2.
+    :param show_goal: draw the goal's marker in the frames. ``False`` leaves the mass alone in
+        them, so the goal reaches a pixel agent only through ``goal_image()`` (the re-targeting
+        experiment, where the frames must not depend on the goal).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -43,6 +49,8 @@ class LinearPointMass(gym.Env):
         damping: float = 0.1,
         observation: str = "pixels",
         render_mode: str | None = "rgb_array",
+        goal: tuple[float, float] = (0.0, 0.0),
+        show_goal: bool = True,
     ) -> None:
         image_size, max_steps = check_int("image_size", image_size, minimum=8), check_int("max_steps", max_steps)
         if not 0.0 < dt <= 1.0:
@@ -51,6 +59,12 @@ class LinearPointMass(gym.Env):
             raise ValueError(f"damping must be in [0, 1), got {damping!r}")
         if observation not in ("pixels", "state"):
             raise ValueError(f"observation must be 'pixels' or 'state', got {observation!r}")
+        goal = np.asarray(goal, dtype=np.float64)
+        if goal.shape != (2,) or not np.all(np.abs(goal) <= 1.5):
+            raise ValueError(f"goal must be an (x, y) pair inside the rendered square [-1.5, 1.5]^2, got {goal.tolist()!r}")
+        self.goal = goal
+        self.goal_state = np.concatenate([goal, np.zeros(2)])
+        self.show_goal = bool(show_goal)
         self.image_size, self.max_steps, self.observation = image_size, max_steps, observation
         self.render_mode = render_mode
         eye = np.eye(2)
@@ -71,13 +85,20 @@ class LinearPointMass(gym.Env):
         self._t = 0
 
     def optimal_action(self, state: np.ndarray | None = None) -> np.ndarray:
-        """The infinite-horizon LQR control ``-K s`` on the true state, clipped to the bounds."""
+        """The infinite-horizon LQR control ``-K (s - s_goal)`` on the true state, clipped to the bounds."""
         s = self.state if state is None else np.asarray(state, dtype=np.float64)
-        return np.clip(-self.K @ s, -1.0, 1.0).astype(np.float32)
+        return np.clip(-self.K @ (s - self.goal_state), -1.0, 1.0).astype(np.float32)
+
+    def distance_to_goal(self) -> float:
+        """Euclidean distance of the mass from the goal position."""
+        return float(np.linalg.norm(self.state[:2] - self.goal))
 
     def _render_state(self, state: np.ndarray) -> np.ndarray:
         blob = np.exp(-((self._gx - state[0]) ** 2 + (self._gy - state[1]) ** 2) / (2 * 0.12**2))
-        target = np.exp(-(self._gx**2 + self._gy**2) / (2 * 0.06**2))
+        if self.show_goal:
+            target = np.exp(-((self._gx - self.goal[0]) ** 2 + (self._gy - self.goal[1]) ** 2) / (2 * 0.06**2))
+        else:
+            target = np.zeros_like(blob)
         frame = np.stack([blob, 0.5 * target, 0.25 * target], axis=-1)
         return (np.clip(frame, 0.0, 1.0) * 255).astype(np.uint8)
 
@@ -86,9 +107,14 @@ class LinearPointMass(gym.Env):
             return self.state.astype(np.float32)
         return self._render_state(self.state)
 
-    def goal_image(self) -> np.ndarray:
-        """The goal (the mass at rest on the target) rendered like an observation."""
-        return self._render_state(np.zeros(4))
+    def goal_image(self, goal: tuple[float, float] | None = None) -> np.ndarray:
+        """A frame of the mass at rest on ``goal`` (default: this env's goal), rendered like an observation.
+
+        The marker stays where this env draws it, so ``goal_image(g)`` is what this env's camera would
+        show with the mass resting at ``g``.
+        """
+        position = self.goal if goal is None else np.asarray(goal, dtype=np.float64)
+        return self._render_state(np.concatenate([position, np.zeros(2)]))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -98,7 +124,8 @@ class LinearPointMass(gym.Env):
 
     def step(self, action: np.ndarray):
         u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        cost = float(self.state @ self.Q @ self.state + u @ self.R @ u)
+        error = self.state - self.goal_state
+        cost = float(error @ self.Q @ error + u @ self.R @ u)
         self.state = self.A @ self.state + self.B @ u
         self._t += 1
         return self._obs(), float(np.exp(-cost)), False, self._t >= self.max_steps, {}
