@@ -128,7 +128,8 @@ class LinearPointMass(gym.Env):
         cost = float(error @ self.Q @ error + u @ self.R @ u)
         self.state = self.A @ self.state + self.B @ u
         self._t += 1
-        return self._obs(), float(np.exp(-cost)), False, self._t >= self.max_steps, {}
+        info = {"position": self.state[:2].copy(), "distance_to_goal": self.distance_to_goal()}
+        return self._obs(), float(np.exp(-cost)), False, self._t >= self.max_steps, info
 
     def render(self) -> np.ndarray | None:
         return None if self.render_mode is None else self._render_state(self.state)
