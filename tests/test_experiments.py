@@ -196,3 +196,21 @@ def test_action_spread_reads_the_action_of_every_step_from_the_images():
     actions = action_spread(model, "cartpole-swingup", steps=20, seed=3)
     assert actions.shape == (20,) and np.all(np.abs(actions) <= 1)
     assert actions.std() > 0  # the LQR actor's mean depends on the latent of each image
+
+
+def test_retargeting_reports_every_goal_and_arm_and_the_true_state_lqr_reaches_each_goal(tmp_path):
+    """Plumbing at a tiny budget (no gradient step yet): every goal gets every arm; the LQR on the true
+    state, tracking the goal it is given, ends on it (the reference the re-targeted model is held to);
+    and the published ratios are those of the published means."""
+    from zoo_scripts import retargeting
+
+    retargeting.main(["--steps", "60", "--episodes", "2", "--trained-goals", "1", "--out", str(tmp_path)])
+    report = json.loads((tmp_path / "retargeting_point_mass.json").read_text())
+    assert len(report["results"]) == 8 and (tmp_path / "retargeting_point_mass.png").exists()
+    for index, row in enumerate(report["results"].values()):
+        assert {"lqr", "re-targeted", "not re-targeted"} <= set(row)
+        assert ("trained on goal" in row) == (index == 0)
+        assert row["lqr"]["final_distance"] < 1e-3
+        assert row["not re-targeted"]["final_distance"] > 0.1  # the untrained model goes nowhere in particular
+    means = report["mean_final_distance"]
+    assert report["targets"]["re-targeted / not re-targeted <= 0.25"] == pytest.approx(means["re-targeted"] / means["not re-targeted"])

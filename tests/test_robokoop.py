@@ -294,6 +294,30 @@ def test_set_goal_retargets_the_lqr_without_training_and_survives_save_load(tmp_
         state.set_goal(new_goal)
 
 
+def _closed_loop_fixed_point(actor):
+    """z* = A z* + B (-K z* + k), solved with NumPy: where the deterministic closed loop settles in the latent."""
+    a, b, _ = actor.closed_loop()
+    with th.no_grad():
+        gain, offset = actor.lqr_gains()
+    a, b, gain, offset = (t.double().numpy() for t in (a, b, gain, offset))
+    return np.linalg.solve(np.eye(len(a)) - a + b @ gain, b @ offset)
+
+
+def test_set_goal_moves_the_closed_loop_fixed_point_toward_the_new_goal_latent():
+    """Re-targeting moves z* (linear in the goal: z*(g) = M g) in the direction the goal latent moved,
+    and brings it nearer the new goal latent than the old z* was."""
+    model = small_model()
+    model.learn(60)
+    actor = model.policy.actor
+    old_goal, old_fixed = actor.goal().double().numpy(), _closed_loop_fixed_point(actor)
+    model.set_goal(LinearPointMass(image_size=32, goal=(1.0, -1.0)).goal_image())
+    new_goal, new_fixed = actor.goal().double().numpy(), _closed_loop_fixed_point(actor)
+    assert np.dot(new_fixed - old_fixed, new_goal - old_goal) > 0
+    assert np.linalg.norm(new_fixed - new_goal) < np.linalg.norm(old_fixed - new_goal)
+    model.set_goal(None)
+    np.testing.assert_allclose(_closed_loop_fixed_point(actor), old_fixed, rtol=1e-6, atol=1e-9)
+
+
 def test_discrete_actions_are_refused():
     with pytest.raises(ValueError, match="continuous Box action space"):
         RoboKoop("CnnPolicy", make_vec_env(_Discrete, n_envs=1), device="cpu")

@@ -134,7 +134,34 @@ def write_benchmarks_md() -> None:
                 lines.append(f"| {variant} ({seeds}) | " + " | ".join(f"{m:.1f}" for m in means) + " |")
             lines.append("")
         parts.append("\n".join(lines) + f"\n![robustness](benchmarks/{path.stem}.png)\n")
+    retargeting = BENCH / "retargeting_point_mass.json"
+    if retargeting.exists():
+        parts.append(_retargeting_section(json.loads(retargeting.read_text())))
     (ROOT / "BENCHMARKS.md").write_text("\n".join(parts))
+
+
+def _retargeting_section(data: dict) -> str:
+    """Final distance to each new goal and its return, per arm (``zoo_scripts/retargeting.py``)."""
+    arms = ["lqr", "re-targeted", "not re-targeted", "trained on goal"]
+    lines = ["## New goals at test time: point mass (`python zoo_scripts/retargeting.py`)", "",
+             f"RoboKoop trained from pixels for {data['agent_steps']} agent steps (seed {data['seed']}, "
+             f"{data['train_minutes']:.1f} min) on `LinearPointMass(show_goal=False)` with the goal at the origin; then, "
+             f"with no gradient step, `set_goal(goal_image)` for each goal and {data['episodes_per_goal']} episodes from the "
+             "same starts. Mean final distance to the goal (return under that goal's reward in brackets); "
+             "latent gap: distance of the last latent to the goal latent the LQR tracks.", "",
+             "| goal | " + " | ".join(arms) + " | goal latent moved by | latent gap re-targeted / not |",
+             "| --- |" + " --- |" * (len(arms) + 2)]
+    for goal, row in data["results"].items():
+        cells = [f"{row[arm]['final_distance']:.3f} ({row[arm]['return']:.1f})" if arm in row else "" for arm in arms]
+        gaps = f"{row['re-targeted']['latent_gap_to_goal']:.2f} / {row['not re-targeted']['latent_gap_to_goal']:.2f}"
+        lines.append(f"| {goal} | " + " | ".join(cells) + f" | {row['goal_latent_shift']:.2f} | {gaps} |")
+    means = data["mean_final_distance"]
+    lines += ["", "Mean final distance over the goals: " + ", ".join(f"{arm} {value:.3f}" for arm, value in means.items())
+              + "; on the training goal: the trained model "
+              f"{data['training_goal_results']['trained']['final_distance']:.3f}, the LQR "
+              f"{data['training_goal_results']['lqr']['final_distance']:.3f}.", "",
+              "![re-targeting](benchmarks/retargeting_point_mass.png)", ""]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

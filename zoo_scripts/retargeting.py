@@ -135,8 +135,8 @@ def plot(report: dict, path: Path) -> None:
     colors = plt.cm.tab10(np.arange(len(report["goals"])))
     for arm, ax in zip(("re-targeted", "lqr"), axes):
         for color, goal in zip(colors, report["goals"]):
-            for path in report["results"][str(tuple(goal))][arm]["paths"]:
-                xy = np.array(path)
+            for trajectory in report["results"][str(tuple(goal))][arm]["paths"]:
+                xy = np.array(trajectory)
                 ax.plot(xy[:, 0], xy[:, 1], color=color, alpha=0.7, lw=1)
                 ax.plot(xy[0, 0], xy[0, 1], "o", color=color, ms=3)
             ax.plot(*goal, "*", color=color, ms=14, mec="k")
@@ -155,11 +155,13 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=20, help="episodes per goal, from the same start seeds")
     parser.add_argument("--trained-goals", type=int, default=2, help="goals that also get a model trained on them")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=BENCH, help="folder of the JSON and PNG")
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     report = run(args)
-    (BENCH / "retargeting_point_mass.json").write_text(json.dumps(report, indent=1))
-    plot(report, BENCH / "retargeting_point_mass.png")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "retargeting_point_mass.json").write_text(json.dumps(report, indent=1))
+    plot(report, args.out / "retargeting_point_mass.png")
     print(json.dumps(report["mean_final_distance"]), json.dumps(report["targets"]))
 
 
