@@ -45,9 +45,9 @@ def test_defaults_are_the_papers():
                     policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28))).buffer_size == 10
 
 
-@pytest.mark.parametrize("actor_features", ["shared", "own_head"])
-def test_actor_loss_leaves_the_encoder_without_gradient(actor_features):
-    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
+@pytest.mark.parametrize("actor_features,bf16", [("shared", False), ("own_head", False), ("own_head", True)])
+def test_actor_loss_leaves_the_encoder_without_gradient(actor_features, bf16):
+    model = small_model(bf16=bf16, policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
     model.learn(60)
     batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
     encodings, _ = model._critic_and_auxiliary_update(batch)
@@ -456,3 +456,26 @@ def test_eigenspectrum_callback_writes_a_picture(tmp_path):
     model = small_model()
     model.learn(60, callback=EigenspectrumCallback(log_freq=30, save_path=str(tmp_path)))
     assert sorted(p.name for p in tmp_path.glob("*.png")) == ["eigenvalues_30.png", "eigenvalues_60.png"]
+
+
+def test_the_critic_target_reuses_the_gains_predict_solved_and_solves_anew_for_another_goal(monkeypatch):
+    """One Riccati solve fewer per step: the target's gains (no grad, the step's goal) are predict's, unchanged
+    parameters and goal; a different goal value is solved afresh."""
+    from sb3_robokoop.koopman import lqr
+
+    model = small_model()
+    model.learn(60)
+    actor = model.policy.actor
+    model.predict(model.env.reset(), deterministic=True)
+    solves = []
+    real = lqr.riccati_gains
+    monkeypatch.setattr(lqr, "riccati_gains", lambda *a, **k: solves.append(1) or real(*a, **k))
+    with th.no_grad():
+        goal = actor.goal()
+        reused = actor.lqr_gains(goal)
+        assert solves == []
+        other = actor.lqr_gains(goal + 0.1)
+    assert solves == [1]
+    fresh = real(*actor.dynamics.linear_system(), actor.lqr.q, actor.lqr.r, goal + 0.1, actor.lqr.horizon)
+    th.testing.assert_close(other[1], fresh[1])
+    assert not th.equal(other[1], reused[1])

@@ -125,13 +125,14 @@ class LQRActor(BasePolicy):
         """``(K_0, k_0)`` of the current dynamics, Q, R and goal (None for the MLP controller).
 
         Solved once and shared by every latent of a batch. ``goal`` lets a gradient step
-        encode the goal image once for its critic target and its actor loss. At inference
+        encode the goal image once for its critic target and its actor loss. Without grad
         the Riccati solution is reused while the dynamics, Q, R and the goal latent's value
-        are unchanged (see ``_gains_key``).
+        are unchanged (see ``_gains_key``): the critic target of a step takes the gains that
+        ``predict`` solved for the environment step just before it.
         """
         if self.mlp_head is not None:
             return None
-        cacheable = goal is None and not th.is_grad_enabled()
+        cacheable = not th.is_grad_enabled()
         goal = self.goal() if goal is None else goal
         if cacheable and self._gains_cache is not None:
             (versions, cached_goal), gains = self._gains_cache

@@ -59,14 +59,18 @@ class Encodings(NamedTuple):
     z_{t+n'} (B, 2n, key encoder; o_{t+1} with the one-step target); in the Koopman latent the LQR acts on (the encoder's, or the
     actor's own head's): ``next_koopman`` (B, 2n) for the next action, ``targets``
     z_{t+1..t+H} (P, H, 2n) and ``prediction_inputs`` z_t (P, 2n) of the prediction loss;
-    ``query_trunk``: the detached trunk features of o_t for the own head (None without one).
+    ``actor_latents``: y_t (B, 2n) for the actor loss, the own head's on the detached trunk, with
+    grad to the head (None without one: the actor then takes ``latents`` detached). The head is
+    run once per step, inside the encodings' one bf16 autocast region (each region casts its
+    weights, 5M at 64 px, anew); the critic step leaves it unchanged, so it is still current
+    when the actor step uses it.
     """
 
     latents: th.Tensor
     positives: th.Tensor
     next_latents: th.Tensor
     targets: th.Tensor
-    query_trunk: th.Tensor | None
+    actor_latents: th.Tensor | None
     next_koopman: th.Tensor
     prediction_inputs: th.Tensor
 
@@ -355,6 +359,7 @@ class RoboKoop(SAC):
         with self._autocast():
             query_trunk = encoder.trunk(query_input)
             latents = encoder.project(query_trunk)
+            actor_latents = None if head is None else head(query_trunk.detach()).float()
             with th.no_grad():
                 key_trunk = key_encoder.trunk(key_input)
                 keys = key_encoder.project(key_trunk).float()
@@ -365,9 +370,7 @@ class RoboKoop(SAC):
         targets = th.cat([next_koopman[:n_pred, None], later], dim=1) if one_step else later
         if head is None:
             return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred])
-        with self._autocast(), th.no_grad():
-            prediction_inputs = head(query_trunk[:n_pred].detach()).float()
-        return Encodings(latents, positives, next_latents, targets, query_trunk.detach(), next_koopman, prediction_inputs)
+        return Encodings(latents, positives, next_latents, targets, actor_latents, next_koopman, actor_latents[:n_pred].detach())
 
     def _check_finite(self, name: str, value: th.Tensor) -> None:
         if not th.isfinite(value).all():
@@ -454,11 +457,7 @@ class RoboKoop(SAC):
         """Actor loss on the detached encoder (trains Koopman, Q, R, goal, std and the own head), then the temperature."""
         actor, critic = self.policy.actor, self.policy.critic
         critic_latents = encodings.latents.detach().float()
-        if actor.koopman_head is None:
-            latents = critic_latents
-        else:
-            with self._autocast():
-                latents = actor.koopman_head(encodings.query_trunk).float()
+        latents = critic_latents if encodings.actor_latents is None else encodings.actor_latents
         gains = actor.lqr_gains(goal)
         actions, log_prob = actor.action_log_prob_from_features(latents, gains)
         log_prob = log_prob.reshape(-1, 1)
