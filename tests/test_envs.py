@@ -5,11 +5,12 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from scipy import stats
+from skimage.metrics import structural_similarity as skimage_ssim
 from stable_baselines3.common.env_checker import check_env
 
 import sb3_robokoop  # noqa: F401  (registers the ids)
 from sb3_robokoop.envs import PAPER_TASKS, CameraJerk, DMCPixels, ExternalForce, GaussianPixelNoise, LinearPointMass, Rain
-from sb3_robokoop.envs.perturbations import structural_similarity
 
 SMALL = {"height": 48, "width": 48}
 
@@ -131,7 +132,7 @@ def test_goal_image_reachable_through_wrappers():
 def test_fast_render_changes_little():
     slow, fast = DMCPixels("cartpole", "swingup", **SMALL), DMCPixels("cartpole", "swingup", fast_render=True, **SMALL)
     a, b = slow.reset(seed=0)[0], fast.reset(seed=0)[0]
-    assert structural_similarity(a, b) > 0.7
+    assert ssim(a, b) > 0.7
 
 
 @pytest.mark.parametrize("env_fn", [lambda: DMCPixels("cartpole", "swingup", **SMALL), lambda: LinearPointMass()])
@@ -177,15 +178,34 @@ def test_rain_density_orders_the_changed_pixels():
     assert fractions[0] <= Rain.LEVELS["low"] * 8 + 0.01
 
 
-def test_camera_jerk_ssim_bands():
-    env = DMCPixels("cartpole", "swingup")
-    frames = [env.reset(seed=0)[0]] + [env.step(env.action_space.sample())[0] for _ in range(8)]
+def ssim(a, b):
+    """scikit-image's SSIM of two uint8 RGB frames: the reference implementation."""
+    return skimage_ssim(a, b, channel_axis=-1, data_range=255)
+
+
+@pytest.mark.parametrize("task", sorted(PAPER_TASKS))
+def test_camera_jerk_levels_land_in_the_papers_ssim_bands_on_every_task(task):
+    """On seeds the calibration did not see (it used episodes 0-4, draws seeded 1)."""
+    domain, name = task.split("-")
+    env = DMCPixels(domain, name, height=100, width=100)
+    env.action_space.seed(5)
+    frames = []
+    for seed in (20, 21, 22):
+        frames += [env.reset(seed=seed)[0]] + [env.step(env.action_space.sample())[0] for _ in range(5)]
     bands = {"low": (0.8, 1.0), "medium": (0.4, 0.5), "high": (0.0, 0.3)}
     for level, (lo, hi) in bands.items():
         jerk = CameraJerk(env, level)
-        jerk.reset(seed=1)
-        mean_ssim = np.mean([structural_similarity(f, jerk.observation(f)) for f in frames for _ in range(3)])
+        assert jerk.task == task
+        jerk.reset(seed=11)
+        mean_ssim = np.mean([ssim(f, jerk.observation(f)) for f in frames for _ in range(3)])
         assert lo < mean_ssim < hi, (level, mean_ssim)
+
+
+def test_camera_jerk_task_is_checked_and_other_envs_use_the_default_levels():
+    assert CameraJerk(LinearPointMass(), "high").max_shift == CameraJerk.LEVELS["high"][0]
+    assert CameraJerk(LinearPointMass(), "medium", task="reacher-easy").max_shift == 33.0
+    with pytest.raises(ValueError, match="task must be one of"):
+        CameraJerk(LinearPointMass(), task="reacher-impossible")
 
 
 def test_external_force_replaces_actions_with_probability_p():
@@ -270,3 +290,47 @@ def test_point_mass_without_goal_marker_renders_the_mass_alone():
 def test_point_mass_goal_outside_the_square_is_refused(goal):
     with pytest.raises(ValueError, match="goal must be an \\(x, y\\) pair inside"):
         LinearPointMass(goal=goal)
+
+
+@pytest.mark.parametrize("level,density", [("low", 0.0125), ("medium", 0.03), ("high", 0.075)])
+def test_rain_levels_draw_the_documented_streak_densities(level, density):
+    """With one-pixel streaks, a pixel is hit by at least one of the Binomial(HW, d) drops, each uniform over the
+    (H + 1) W start positions (rows from -length), with probability 1 - (1 - 1 / ((H + 1) W))^(d H W)."""
+    env = Rain(LinearPointMass(), density=level, length=1, slant=0.0)
+    assert env.density == density  # the README's documented levels
+    env.reset(seed=0)
+    height = width = 100
+    covered = np.mean([env.rain_mask(height, width).mean() for _ in range(200)])
+    expected = 1 - (1 - 1 / ((height + 1) * width)) ** (density * height * width)
+    assert covered == pytest.approx(expected, rel=0.03)
+
+
+def test_external_force_draws_uniform_actions_in_the_bounds():
+    env = ExternalForce(LinearPointMass(), p=0.5)
+    env.reset(seed=0)
+    marker = np.full(2, 5.0, dtype=np.float32)  # outside the bounds: every replaced action differs from it
+    forced = np.array([a for a in (env.action(marker) for _ in range(4000)) if not np.array_equal(a, marker)])
+    low, high = env.action_space.low, env.action_space.high
+    for dim in range(2):
+        result = stats.kstest(forced[:, dim], stats.uniform(loc=low[dim], scale=high[dim] - low[dim]).cdf)
+        assert result.pvalue > 0.01, (dim, result)
+    assert abs(np.corrcoef(forced.T)[0, 1]) < 0.06  # dimensions drawn independently
+
+
+@pytest.mark.parametrize("wrap", [lambda e: GaussianPixelNoise(e, std=0.1), lambda e: Rain(e, density="high"),
+                                  lambda e: CameraJerk(e, "medium"), lambda e: ExternalForce(e, p=0.5)])
+def test_each_perturbation_is_reproducible_from_reset_seed(wrap):
+    """Two wrappers reset with one seed perturb the same inputs identically; another seed differs."""
+    def run(seed):
+        env = wrap(LinearPointMass(image_size=32))
+        env.reset(seed=seed)
+        outputs = []
+        for step in range(6):
+            if isinstance(env, ExternalForce):
+                outputs.append(env.action(np.full(2, 0.1 * step, dtype=np.float32)))
+            else:
+                outputs.append(env.observation(np.full((32, 32, 3), 20 * step + 30, dtype=np.uint8)))
+        return np.stack(outputs)
+
+    np.testing.assert_array_equal(run(3), run(3))
+    assert not np.array_equal(run(3), run(4))

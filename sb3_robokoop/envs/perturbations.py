@@ -15,19 +15,6 @@ from scipy import ndimage
 from sb3_robokoop.validation import check_int
 
 
-def structural_similarity(a: np.ndarray, b: np.ndarray, window: int = 7) -> float:
-    """Mean SSIM of two ``uint8`` images (Wang et al. 2004, uniform window, per channel)."""
-    x, y = a.astype(np.float64), b.astype(np.float64)
-    c1, c2 = (0.01 * 255) ** 2, (0.03 * 255) ** 2
-    size = (window, window) + (1,) * (x.ndim - 2)
-    mx, my = ndimage.uniform_filter(x, size), ndimage.uniform_filter(y, size)
-    vx = ndimage.uniform_filter(x * x, size) - mx * mx
-    vy = ndimage.uniform_filter(y * y, size) - my * my
-    cxy = ndimage.uniform_filter(x * y, size) - mx * my
-    ssim = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx * mx + my * my + c1) * (vx + vy + c2))
-    return float(ssim.mean())
-
-
 class _FramePerturbation(gym.ObservationWrapper):
     """Base: checks for a ``uint8`` image observation and owns a seeded generator."""
 
@@ -113,25 +100,47 @@ class Rain(_FramePerturbation):
 class CameraJerk(_FramePerturbation):
     """Camera jerk: each frame is shifted and rotated by a random amount.
 
-    The levels are calibrated on dm-control frames (measured in the tests) so that the
-    mean SSIM to the clean frame falls in the paper's bands: low > 0.8, medium 0.4-0.5,
-    high < 0.3.
+    The named levels are calibrated per task on dm-control frames so that the mean SSIM
+    (scikit-image's) to the clean frame falls in the paper's bands: low > 0.8, medium
+    0.4-0.5, high < 0.3 (``zoo_scripts/calibrate_camera_jerk.py``; the tests check every
+    task on other seeds). One set of ranges cannot do it: reacher's wide uniform arena keeps
+    SSIM at 0.68 under the shifts that bring cartpole to 0.44. ``TASK_LEVELS`` holds the
+    calibrated ranges; ``LEVELS`` (cartpole's) serve any other env.
 
     :param level: ``"low"``, ``"medium"`` or ``"high"``, or a ``(max_shift_px, max_rotation_deg)``
         pair; shifts and angles are drawn uniformly in ``[-max, max]``, shifts scaled to a
         100-pixel frame.
+    :param task: ``"<domain>-<task>"`` whose calibration the named levels use; default: the
+        wrapped ``DMCPixels``' own task (``LEVELS`` for an env that is not one).
     """
 
-    LEVELS = {"low": (0.5, 0.75), "medium": (8.0, 8.0), "high": (40.0, 90.0)}
+    LEVELS = {"low": (0.5, 0.75), "medium": (8.0, 8.0), "high": (50.0, 90.0)}
+    TASK_LEVELS = {
+        "cartpole-swingup": LEVELS,
+        "reacher-easy": {"low": (0.5, 0.75), "medium": (33.0, 66.0), "high": (80.0, 180.0)},
+        "reacher-hard": {"low": (0.5, 0.75), "medium": (40.0, 80.0), "high": (80.0, 180.0)},
+        "walker-walk": {"low": (0.5, 0.75), "medium": (10.0, 10.0), "high": (40.0, 90.0)},
+        "ball_in_cup-catch": {"low": (0.5, 0.75), "medium": (18.0, 36.0), "high": (60.0, 180.0)},
+        "cheetah-run": {"low": (0.5, 0.75), "medium": (12.0, 24.0), "high": (50.0, 90.0)},
+    }
 
-    def __init__(self, env: gym.Env, level: str | tuple[float, float] = "medium") -> None:
+    def __init__(self, env: gym.Env, level: str | tuple[float, float] = "medium", task: str | None = None) -> None:
+        if task is None:
+            inner = env.unwrapped
+            task = f"{inner.domain}-{inner.task}" if isinstance(getattr(inner, "domain", None), str) else None
+            levels = self.TASK_LEVELS.get(task, self.LEVELS)
+        elif task in self.TASK_LEVELS:
+            levels = self.TASK_LEVELS[task]
+        else:
+            raise ValueError(f"task must be one of {sorted(self.TASK_LEVELS)} or None, got {task!r}")
         if isinstance(level, str):
-            if level not in self.LEVELS:
-                raise ValueError(f"level must be one of {sorted(self.LEVELS)} or a (shift, rotation) pair, got {level!r}")
-            level = self.LEVELS[level]
+            if level not in levels:
+                raise ValueError(f"level must be one of {sorted(levels)} or a (shift, rotation) pair, got {level!r}")
+            level = levels[level]
+        self.task = task
         shift, rotation = level
-        if not (0.0 <= shift <= 50.0 and 0.0 <= rotation <= 180.0):
-            raise ValueError(f"level must be (max_shift_px in [0, 50], max_rotation_deg in [0, 180]), got {level!r}")
+        if not (0.0 <= shift <= 100.0 and 0.0 <= rotation <= 180.0):
+            raise ValueError(f"level must be (max_shift_px in [0, 100], max_rotation_deg in [0, 180]), got {level!r}")
         super().__init__(env)
         self.max_shift, self.max_rotation = float(shift), float(rotation)
 
