@@ -51,6 +51,18 @@ def test_kill_9_then_resume_reaches_the_total(tmp_path):
     model = load_latest_checkpoint(str(ckpt), RoboKoop, device="cpu")
     assert model.num_timesteps == 600 and model.replay_buffer.size() > 0
     assert sorted(p.name for p in ckpt.iterdir()) == ["latest.json", "step_600.zip", "step_600_replay_buffer.pkl", "step_600_state.pkl"]
+    # the killed-then-resumed run is the run that was never killed: same parameters, optimiser states and replay
+    straight_dir = tmp_path / "straight"
+    out = subprocess.run(_resume_cmd(straight_dir, 600), cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    assert out.returncode == 0, out.stderr[-2000:]
+    straight = load_latest_checkpoint(str(straight_dir), RoboKoop, device="cpu")
+    assert straight._n_updates == model._n_updates
+    assert th.equal(_params(model), _params(straight))
+    assert all(th.equal(a, b) for a, b in zip(_optimizer_states(model), _optimizer_states(straight)))
+    n = straight.replay_buffer.size()
+    assert model.replay_buffer.size() == n
+    for name in ("frames", "actions", "rewards", "dones"):
+        assert np.array_equal(getattr(model.replay_buffer, name), getattr(straight.replay_buffer, name)), name
 
 
 def test_crash_while_saving_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
@@ -126,18 +138,41 @@ def test_envs_without_snapshots_resume_at_a_fresh_episode(tmp_path):
     assert resumed.num_timesteps == 60
 
 
-def test_non_finite_loss_stops_with_the_loss_name_and_keeps_checkpoints(tmp_path):
+#: A NaN in each place only training reads, and the loss whose check stops the step. The temperature enters
+#: the critic target (alpha log pi), so the critic's check, the first before any optimiser step, catches it.
+POISONS = {
+    "critic Q network": (lambda m: next(m.policy.critic.q_networks[0].parameters()), "critic_loss"),
+    "critic target network": (lambda m: next(m.policy.critic_target.q_networks[1].parameters()), "critic_loss"),
+    "contrastive W": (lambda m: m.policy.contrastive.W, "contrastive_loss"),
+    "temperature": (lambda m: m.log_ent_coef, "critic_loss"),
+}
+
+
+def _all_state(model):
+    tensors = [*model.policy.state_dict().values(), model.log_ent_coef.detach()]
+    for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer, model.policy.koopman_optimizer):
+        tensors += [v for state in optimizer.state_dict()["state"].values() for v in state.values() if th.is_tensor(v)]
+    return [t.detach().clone() for t in tensors]
+
+
+@pytest.mark.parametrize("where", sorted(POISONS))
+def test_non_finite_loss_through_learn_stops_before_any_update_and_keeps_checkpoints(tmp_path, where):
+    """Through learn() with the checkpoint callback: the error names the loss, no parameter or optimiser state moved
+    (NaN compared as NaN), and the last checkpoint is the one written before."""
     model = small_model()
-    callback = AtomicCheckpointCallback(10_000, str(tmp_path))
-    callback.init_callback(model)
-    model.learn(60)
-    callback.save_checkpoint()
-    before = (tmp_path / "step_60.zip").read_bytes()
+    model.learn(60, callback=AtomicCheckpointCallback(60, str(tmp_path)))
+    checkpoint = (tmp_path / "step_60.zip").read_bytes()
+    target, loss = POISONS[where]
     with th.no_grad():
-        next(model.policy.critic.q_networks[0].parameters()).fill_(float("nan"))
-    with pytest.raises(FloatingPointError, match=r"critic_loss became non-finite .* at gradient step"):
-        model._gradient_step(16)
-    assert (tmp_path / "step_60.zip").read_bytes() == before
+        target(model).fill_(float("nan"))
+    before = _all_state(model)
+    with pytest.raises(FloatingPointError, match=rf"{loss} became non-finite .* at gradient step"):
+        model.learn(60, reset_num_timesteps=False, callback=AtomicCheckpointCallback(1, str(tmp_path)))
+    after = _all_state(model)
+    assert len(after) == len(before)
+    assert all(th.equal(a.nan_to_num(7.0), b.nan_to_num(7.0)) for a, b in zip(after, before))
+    assert (tmp_path / "step_60.zip").read_bytes() == checkpoint
+    assert json.loads((tmp_path / "latest.json").read_text())["num_timesteps"] == 60
 
 
 @pytest.mark.slow
