@@ -66,9 +66,16 @@ def test_random_action_return_is_the_mean_of_uniform_action_episodes(tmp_path, m
     assert json.loads((tmp_path / "random_returns.json").read_text())["cartpole-swingup/2"] == measured
 
 
-def test_iqm_is_the_25_percent_trimmed_mean():
-    values = np.random.default_rng(0).normal(size=40)
-    assert experiments.iqm(values) == pytest.approx(stats.trim_mean(values, 0.25))
+def test_iqm_is_the_25_percent_trimmed_mean_with_a_bootstrap_interval_over_runs():
+    scores = np.random.default_rng(0).normal(500, 100, size=12)
+    point, low, high = experiments.iqm_with_interval(scores, reps=500)
+    assert point == pytest.approx(stats.trim_mean(scores, 0.25))
+    assert scores.min() <= low < point < high <= scores.max()
+    # a percentile bootstrap of the IQM over runs, by hand, gives about the same interval
+    rng = np.random.default_rng(1)
+    resampled = [stats.trim_mean(rng.choice(scores, len(scores)), 0.25) for _ in range(4000)]
+    assert (low, high) == pytest.approx(tuple(np.percentile(resampled, [2.5, 97.5])), abs=25.0)
+    assert experiments.iqm_with_interval([612.0]) == (612.0, None, None)  # one seed: no interval
 
 
 def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, monkeypatch):

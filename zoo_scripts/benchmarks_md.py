@@ -26,7 +26,7 @@ def _experiment_section(path: Path) -> str:
     lines = [f"## {name.replace('_', ' ').capitalize()}: {task}", "",
              f"`{command}`: budget {data['env_steps']} environment steps, evaluation every {data['eval_every_env_steps']} "
              f"environment steps over {data['eval_episodes']} episodes, profile `{data['profile']}`.", "",
-             "| variant | seeds run (planned) | env steps reached | final return mean ± std over seeds | IQM (pooled episodes) |",
+             "| variant | seeds run (planned) | env steps reached | final return mean ± std over seeds | IQM over seeds [95% CI] |",
              "| --- | --- | --- | --- | --- |"]
     for variant, row in results.items():
         if len(row["seeds"]) > 1:
@@ -34,7 +34,10 @@ def _experiment_section(path: Path) -> str:
         else:  # no spread over seeds from one seed: give the spread over its evaluation episodes instead
             score = f"{row['final_mean']:.1f} (one seed; ± {row['final_episode_std']:.1f} over its episodes)"
         reached = ", ".join(f"{steps}" if steps >= data["env_steps"] else f"{steps} (partial)" for steps in row["final_env_steps"])
-        lines.append(f"| {variant} | {len(row['seeds'])} ({len(data['seeds_planned'])}) | {reached} | {score} | {row['final_iqm']:.1f} |")
+        low, high = row.get("final_iqm_ci95", [None, None])
+        interval = "" if low is None else f" [{low:.1f}, {high:.1f}]"
+        lines.append(f"| {variant} | {len(row['seeds'])} ({len(data['seeds_planned'])}) | {reached} | {score} | "
+                     f"{row['final_iqm']:.1f}{interval} |")
     random = data.get("random_return")
     if random:
         lines.append(f"| random actions (no skill) | | | {random['mean']:.1f} ± {random['std']:.1f} over {random['episodes']} "

@@ -250,25 +250,35 @@ def run_diagnostics(experiment: str, variant: str, seed: int) -> dict[str, float
     return out
 
 
-def iqm(values: np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50% of the values."""
-    values = np.sort(np.asarray(values).ravel())
-    lo, hi = int(np.floor(0.25 * len(values))), int(np.ceil(0.75 * len(values)))
-    return float(values[lo:hi].mean())
+def iqm_with_interval(run_scores, reps: int = 2000, seed: int = 0) -> tuple[float, float | None, float | None]:
+    """rliable's interquartile mean of the runs' scores and its 95% stratified-bootstrap interval over runs.
+
+    One score per run (seed): the interval says how much the aggregate could move with other seeds,
+    so with one run it is None; with few it is wide, as it should be.
+    """
+    from rliable import library, metrics
+
+    scores = np.asarray(run_scores, dtype=np.float64).reshape(-1, 1)  # (runs, tasks = 1)
+    point = float(metrics.aggregate_iqm(scores))
+    if len(scores) < 2:
+        return point, None, None
+    np.random.seed(seed)  # arch's bootstrap draws from NumPy's global generator: a fixed seed, a fixed table
+    _, intervals = library.get_interval_estimates({"run": scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps)
+    low, high = intervals["run"][:, 0]
+    return point, float(low), float(high)
 
 
 def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -> dict:
     """Learning curves and final scores of every finished (or partial) run."""
     repeat, out = ACTION_REPEAT[task], {}
     for variant in variants:
-        curves, finals, seeds_found, episodes, episode_stds = [], [], [], [], []
+        curves, finals, seeds_found, episode_stds = [], [], [], []
         for seed in seeds:
             data = evaluations(experiment, variant, seed)
             if data is None:
                 continue
             curves.append({"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()})
             finals.append(float(data["results"][-1].mean()))
-            episodes.extend(data["results"][-1].tolist())
             episode_stds.append(float(data["results"][-1].std()))
             seeds_found.append(seed)
         if seeds_found:
@@ -278,8 +288,9 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
                 extra = {"diagnostics": {tag: float(np.mean([d[tag] for d in diagnostics])) for tag in tags}}
             else:
                 extra = {}
+            point, low, high = iqm_with_interval(finals)
             out[variant] = {**extra, "seeds": seeds_found, "curves": curves, "final_mean": float(np.mean(finals)),
-                            "final_std": float(np.std(finals)), "final_iqm": iqm(episodes),
+                            "final_std": float(np.std(finals)), "final_iqm": point, "final_iqm_ci95": [low, high],
                             "final_episode_std": float(np.mean(episode_stds)),
                             "final_env_steps": [c["env_steps"][-1] for c in curves]}
     return out
