@@ -156,6 +156,23 @@ def test_cumsum_rollout_stays_exact_for_fast_decay_and_long_horizons():
     assert th.isfinite(model.rollout(z0, long_actions)).all()
 
 
+@pytest.mark.parametrize("tau,fft_threshold,expected", [(100, 32, "cumsum"), (200, 32, "fft"), (200, 500, "vandermonde")])
+def test_auto_rollout_picks_cumsum_then_fft_or_toeplitz_and_matches_the_recurrence(tau, fft_threshold, expected):
+    """Growth exp(0.45 * 0.5 * tau): e^22.5 at 100 steps (cumsum), e^45 at 200 (past e^30: FFT past the threshold,
+    else the Toeplitz product); each choice equals the step-by-step recurrence."""
+    th.manual_seed(4)
+    model = SpectralKoopman(4, 2, mu_init="learnable", mu_value=-0.45, dt_init=0.5, rollout="auto", fft_threshold=fft_threshold)
+    assert model.resolved_rollout_method(tau) == expected
+    z0, actions = th.randn(3, 8), th.randn(3, tau, 2) * 0.01
+    z, steps = z0 * 0.01, []
+    for k in range(tau):
+        z = model.step(z, actions[:, k])
+        steps.append(z)
+    th.testing.assert_close(model.rollout(z0 * 0.01, actions), th.stack(steps, 1), rtol=1e-3, atol=1e-5)
+    model.rollout_method = "cumsum"
+    assert model.resolved_rollout_method(tau) == "cumsum"  # an explicit method is kept
+
+
 def test_linear_system_is_the_step():
     model = SpectralKoopman(5, 2)
     a_op, b = model.linear_system()

@@ -41,8 +41,11 @@ def test_defaults_are_the_papers():
     assert policy.encoder.features_dim == 256 and policy.actor.dynamics.n_modes == 128
     assert policy.net_arch == [1024, 1024] and policy.actor.lqr.horizon == 5
     assert len(policy.encoder.convs) == 9  # 4 convolutions + ReLUs + flatten
-    assert RoboKoop("CnnPolicy", pixel_env(), buffer_size=10, device="cpu",
-                    policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28))).buffer_size == 10
+    small = RoboKoop("CnnPolicy", pixel_env(), buffer_size=10, learning_starts=100, device="cpu",
+                     policy_kwargs=dict(features_extractor_kwargs=dict(crop_size=28)))
+    small.learn(30)  # 30 transitions into 10 slots: the buffer keeps only the newest
+    buffer = small.replay_buffer
+    assert buffer.full and buffer.size() <= 10 and sorted(buffer.stamps) == list(range(buffer._stamp - 10, buffer._stamp))
 
 
 @pytest.mark.parametrize("actor_features,bf16", [("shared", False), ("own_head", False), ("own_head", True)])
@@ -154,10 +157,21 @@ def test_each_image_is_encoded_once_per_gradient_step(actor_features):
 
 
 def test_auxiliary_losses_can_be_configured_or_switched_off():
+    """A coefficient scales its loss (0.5 x the unit-weight loss on the same encodings), and a zero coefficient
+    leaves the contrastive head without gradient: W stays at its initial value through training."""
     model = small_model()
+    w_initial = model.policy.contrastive.W.detach().clone()
     model.learn(80, callback=AuxiliaryLossCallback(contrastive_coef=0.0, prediction_coef=0.5))
     assert "train/contrastive_loss" not in model.logger.name_to_value
-    assert model.aux_callback.prediction_coef == 0.5
+    assert th.equal(model.policy.contrastive.W, w_initial)
+    batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
+    e = model._encode(batch)
+    n_pred = e.targets.shape[0]
+    args = (model.policy, e.latents, e.positives, batch.actions[:n_pred], e.targets, batch.mask[:n_pred])
+    half = model.aux_callback.losses(*args, prediction_inputs=e.prediction_inputs)
+    unit = AuxiliaryLossCallback(contrastive_coef=1.0, prediction_coef=1.0).losses(*args, prediction_inputs=e.prediction_inputs)
+    assert set(half) == {"prediction_loss"} and float(unit["contrastive_loss"]) > 0
+    th.testing.assert_close(half["prediction_loss"], 0.5 * unit["prediction_loss"])
     plain = small_model(auxiliary_losses=False)
     plain.learn(80)
     assert plain.aux_callback is None and "train/prediction_loss" not in plain.logger.name_to_value

@@ -170,6 +170,19 @@ class SpectralKoopman(nn.Module):
         lam_bar, control = self.discretize()
         return complex_to_real(lam_bar * real_to_complex(z) + u.float().to(control.dtype) @ control.transpose(0, 1))
 
+    def _cumsum_growth(self, tau: int) -> float:
+        """The exponent of cumsum's largest rescaling factor lambda_bar^-tau, max over modes of -dt mu tau."""
+        return float((-self.dt * self.mu).max().detach()) * tau
+
+    def resolved_rollout_method(self, tau: int) -> str:
+        """The method ``rollout`` uses for ``tau`` steps: ``rollout_method``, or for ``"auto"`` cumsum while its
+        rescaling stays within exp(CUMSUM_MAX_GROWTH), then the FFT past ``fft_threshold`` steps, else Toeplitz."""
+        if self.rollout_method != "auto":
+            return self.rollout_method
+        if self._cumsum_growth(tau) <= CUMSUM_MAX_GROWTH:
+            return "cumsum"
+        return "fft" if tau > self.fft_threshold else "vandermonde"
+
     def rollout(self, z0: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Predict ``z_{t+1..t+tau}`` from ``z_t`` (B, 2n) and ``u_{t..t+tau-1}`` (B, tau, m).
 
@@ -182,10 +195,8 @@ class SpectralKoopman(nn.Module):
         interleaved = th.view_as_real(control).permute(1, 0, 2).reshape(self.action_dim, 2 * self.n_modes)
         c = th.view_as_complex((actions.float() @ interleaved).view(*actions.shape[:2], self.n_modes, 2))  # (B, tau, n)
         z0 = real_to_complex(z0).unsqueeze(1)
-        growth = float((-self.dt * self.mu).max().detach()) * tau
-        method = self.rollout_method
-        if method == "auto":
-            method = "cumsum" if growth <= CUMSUM_MAX_GROWTH else ("fft" if tau > self.fft_threshold else "vandermonde")
+        growth = self._cumsum_growth(tau)
+        method = self.resolved_rollout_method(tau)
         if method == "cumsum":
             # z_hat_k = lambda_bar^k (z_t + sum_{s<k} lambda_bar^-(s+1) c_s): one rescale, one cumsum, one product.
             high = growth > CUMSUM_FLOAT32_GROWTH
