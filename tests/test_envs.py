@@ -334,3 +334,25 @@ def test_each_perturbation_is_reproducible_from_reset_seed(wrap):
 
     np.testing.assert_array_equal(run(3), run(3))
     assert not np.array_equal(run(3), run(4))
+
+
+def test_reacher_goal_image_puts_the_fingertip_on_the_target_and_restores_the_episode():
+    env = DMCPixels("reacher", "easy", **SMALL)
+    env.reset(seed=0)
+    state, target_before = env.physics.get_state().copy(), env.physics.named.model.geom_pos["target"].copy()
+    frame = env.goal_image(target=(0.1, -0.15))
+    assert frame.shape == (48, 48, 3)
+    np.testing.assert_array_equal(env.physics.get_state(), state)  # the episode is untouched
+    np.testing.assert_array_equal(env.physics.named.model.geom_pos["target"], target_before)
+    # the frame is a render of the arm resting with its fingertip (forward kinematics of MuJoCo) on the target
+    with env.physics.reset_context():
+        env._place_fingertip(np.array([0.1, -0.15]))
+    np.testing.assert_allclose(env.physics.named.data.geom_xpos["finger", ["x", "y"]], [0.1, -0.15], atol=1e-9)
+    assert env.physics.finger_to_target_dist() < 1e-9
+    np.testing.assert_array_equal(frame, env.physics.render(48, 48, camera_id=0))
+    assert not np.array_equal(frame, env.goal_image(target=(-0.1, 0.15)))
+    assert env.goal_image() is None  # the target moves every episode: no fixed goal image
+    with pytest.raises(ValueError, match="within the arm's reach"):
+        env.goal_image(target=(0.3, 0.0))
+    with pytest.raises(ValueError, match="target is for reacher"):
+        DMCPixels("cartpole", "swingup", **SMALL).goal_image(target=(0.0, 0.0))

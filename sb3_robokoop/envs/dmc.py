@@ -160,16 +160,48 @@ class DMCPixels(gym.Env):
         physics.forward()
         return True
 
-    def goal_image(self) -> np.ndarray | None:
+    def _place_fingertip(self, target: np.ndarray) -> None:
+        """Reacher: the target at ``target`` and the arm, at rest, with its fingertip on it (two-link inverse kinematics)."""
+        physics = self.physics
+        upper, lower = physics.named.model.body_pos["hand", "x"], physics.named.model.body_pos["finger", "x"]
+        x, y = target
+        cos_wrist = np.clip((x * x + y * y - upper**2 - lower**2) / (2 * upper * lower), -1.0, 1.0)
+        wrist = np.arccos(cos_wrist)
+        shoulder = np.arctan2(y, x) - np.arctan2(lower * np.sin(wrist), upper + lower * np.cos(wrist))
+        physics.named.model.geom_pos["target", ["x", "y"]] = target
+        physics.named.data.qpos[["shoulder", "wrist"]] = shoulder, wrist
+        physics.data.qvel[:] = 0.0
+        physics.forward()
+
+    def goal_image(self, target: tuple[float, float] | None = None) -> np.ndarray | None:
         """The goal configuration rendered like an observation ``(H, W, 3)``, or None.
 
         Cartpole (pole upright, cart centred) and ball_in_cup (ball in the cup) have a
         static goal; other tasks return None and RoboKoop learns its goal latent instead.
         State observations return None too: a state policy learns its goal latent.
         The physics state is restored afterwards, so calling this never changes an episode.
+
+        :param target: reacher only: ``(x, y)`` in the arena (within the arm's reach, 0.24), the
+            frame then shows the target there and the fingertip on it. Reacher's target moves every
+            episode, so without ``target`` it has no goal image.
         """
         if self.observation == "state":
             return None
+        if target is not None:
+            if self.domain != "reacher":
+                raise ValueError(f"target is for reacher's goal image; {self.domain} has a fixed goal (leave target=None)")
+            target = np.asarray(target, dtype=np.float64)
+            reach = self.physics.named.model.body_pos["hand", "x"] + self.physics.named.model.body_pos["finger", "x"]
+            if target.shape != (2,) or not np.isfinite(target).all() or np.linalg.norm(target) > reach:
+                raise ValueError(f"target must be an (x, y) pair within the arm's reach ({reach:.2f}), got {target.tolist()!r}")
+            state, target_pos = self.physics.get_state().copy(), self.physics.named.model.geom_pos["target"].copy()
+            with self.physics.reset_context():
+                self._place_fingertip(target)
+            frame = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
+            self.physics.named.model.geom_pos["target"] = target_pos
+            with self.physics.reset_context():
+                self.physics.set_state(state)
+            return frame
         if self._goal is None and self.domain in ("cartpole", "ball_in_cup"):
             state = self.physics.get_state().copy()
             with self.physics.reset_context():
