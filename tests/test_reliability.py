@@ -84,14 +84,25 @@ def test_crash_while_saving_keeps_the_previous_checkpoint(tmp_path, monkeypatch)
     assert restored.num_timesteps == 60
 
 
+#: The CPU profile's code paths (bf16 autocast, channels-last convolutions, prediction on a quarter of the batch)
+#: on the small test images, beside the fp32 default.
+PROFILES = {
+    "fp32": {},
+    "cpu profile": dict(bf16=True, prediction_batch_fraction=0.25,
+                        policy_kwargs={**SMALL_POLICY, "features_extractor_kwargs": {
+                            **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True}}),
+}
+
+
 def _params(model):
     return th.cat([p.detach().flatten() for p in model.policy.state_dict().values() if p.dtype.is_floating_point])
 
 
-def test_same_seed_same_parameters_different_seed_different():
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+def test_same_seed_same_parameters_different_seed_different(profile):
     models = []
     for seed in (3, 3, 4):  # SB3 seeds the global generators at construction: build and train one at a time
-        models.append(small_model(seed=seed))
+        models.append(small_model(seed=seed, **PROFILES[profile]))
         models[-1].learn(110)
     a, b, c = models
     assert th.equal(_params(a), _params(b))
@@ -103,9 +114,10 @@ def _optimizer_states(model):
     return [th.cat([v.flatten().float() for s in o.state_dict()["state"].values() for v in s.values()]) for o in optimizers]
 
 
-@pytest.mark.parametrize("checkpoint_at", [30, 130])  # before learning_starts (random actions) and mid-episode in training
-def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at):
-    straight = small_model(seed=5)
+@pytest.mark.parametrize("checkpoint_at,profile", [(30, "fp32"), (130, "fp32"), (130, "cpu profile")])
+def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at, profile):
+    """Checkpoints before learning_starts (random actions) and mid-episode in training."""
+    straight = small_model(seed=5, **PROFILES[profile])
     straight.learn(230, callback=AtomicCheckpointCallback(checkpoint_at, str(tmp_path), keep=10))
     manifest = json.loads((tmp_path / "latest.json").read_text())
     assert [entry["num_timesteps"] for entry in manifest["history"]] == [*range(checkpoint_at, 230, checkpoint_at), 230]
@@ -123,7 +135,26 @@ def test_resume_then_more_steps_equals_training_straight_through(tmp_path, check
     assert th.equal(resumed.log_ent_coef, straight.log_ent_coef)
     n = straight.replay_buffer.size()
     assert resumed.replay_buffer.size() == n
-    assert np.array_equal(resumed.replay_buffer.actions[:n], straight.replay_buffer.actions[:n])
+    for name in ("frames", "actions", "rewards", "dones", "stamps", "episodes"):
+        assert np.array_equal(getattr(resumed.replay_buffer, name), getattr(straight.replay_buffer, name)), name
+    assert resumed.use_bf16 == straight.use_bf16 == bool(PROFILES[profile].get("bf16"))
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+def test_saved_model_loads_in_a_fresh_process_with_identical_deterministic_actions(tmp_path, profile):
+    model = small_model(seed=2, **PROFILES[profile])
+    model.learn(120)
+    model.save(tmp_path / "model.zip")
+    observations = np.stack([model.env.reset()[0] for _ in range(1)] + [model.env.step(np.zeros((1, 2)))[0][0] for _ in range(4)])
+    np.save(tmp_path / "obs.npy", observations)
+    expected = model.predict(observations, deterministic=True)[0]
+    script = (f"import numpy as np; from sb3_robokoop import RoboKoop; m = RoboKoop.load({str(tmp_path / 'model.zip')!r}, "
+              f"device='cpu'); np.save({str(tmp_path / 'actions.npy')!r}, m.predict(np.load({str(tmp_path / 'obs.npy')!r}), "
+              "deterministic=True)[0]); print(m.use_bf16, m.policy.encoder.channels_last)")
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == [str(model.use_bf16), str(model.policy.encoder.channels_last)]
+    np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
 
 
 def test_envs_without_snapshots_resume_at_a_fresh_episode(tmp_path):
