@@ -11,7 +11,7 @@ CHECKPOINT_DIR ?= checkpoints/$(ENV_ID)
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test lint system-libs
+.PHONY: setup train test lint system-libs test-services
 
 setup: system-libs $(STAMP)
 
@@ -40,5 +40,14 @@ train: setup
 lint: setup
 	$(VENV)/bin/ruff check sb3_robokoop tests zoo_scripts custom_envs.py
 
-test: lint
+# The PostgreSQL server of the shared-study test (tests/postgres.py starts a throwaway one); without it the test skips.
+test-services:
+	@if ! ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; then \
+		echo "Installing the PostgreSQL server for the shared Optuna study test"; \
+		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+		( $$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+			postgresql ) || echo "PostgreSQL could not be installed: its test will skip"; \
+	fi
+
+test: lint test-services
 	$(VENV)/bin/python -m pytest -q

@@ -202,3 +202,34 @@ def test_sampler_merges_policy_kwargs_and_converts_trials():
     assert params["policy_kwargs"] == {"features_extractor_kwargs": {"crop_size": 36}, "lqr_horizon": 7, "mu_init": "learnable",
                                        "omega_init": "random"}
     assert params["koopman_horizon"] == 4 and "init_strategy" not in params
+
+
+def test_optimize_two_workers_share_one_study_on_a_real_postgresql_server(tmp_path):
+    """The README's multi-machine recipe: two `rl_zoo3 train -optimize` processes on one Optuna study in PostgreSQL."""
+    import optuna
+
+    from tests.postgres import postgres_server, server_binaries
+
+    if server_binaries() is None:
+        pytest.skip("PostgreSQL server not installed (make test installs the Debian package postgresql); not run")
+    (tmp_path / "tiny.yml").write_text(TINY_YAML.replace("n_timesteps: 200", "n_timesteps: 120"))
+    rl_zoo3 = Path(sys.executable).with_name("rl_zoo3")
+    with postgres_server() as url:
+        # created once first, as the README says: two workers on an empty database race to create Optuna's tables
+        optuna.create_study(study_name="shared-study", storage=url, direction="maximize")
+        workers = []
+        for worker in range(2):
+            log = open(tmp_path / f"worker{worker}.log", "w")
+            workers.append((subprocess.Popen(
+                [str(rl_zoo3), "train", "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml", "-optimize", "--n-trials", "1",
+                 "--n-jobs", "1", "--sampler", "random", "--pruner", "none", "--n-evaluations", "1", "--eval-episodes", "1",
+                 "--storage", url, "--study-name", "shared-study", "--seed", str(worker), "-f", f"logs{worker}"],
+                cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT), log))
+        for proc, log in workers:
+            proc.wait(timeout=900)
+            log.close()
+        logs = [(tmp_path / f"worker{w}.log").read_text()[-2000:] for w in range(2)]
+        assert all(proc.returncode == 0 for proc, _ in workers), logs
+        trials = optuna.load_study(study_name="shared-study", storage=url).trials
+    assert len(trials) == 2 and all(t.state == optuna.trial.TrialState.COMPLETE for t in trials), trials
+    assert len({t.number for t in trials}) == 2
