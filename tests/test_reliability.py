@@ -114,10 +114,17 @@ def _optimizer_states(model):
     return [th.cat([v.flatten().float() for s in o.state_dict()["state"].values() for v in s.values()]) for o in optimizers]
 
 
-@pytest.mark.parametrize("checkpoint_at,profile", [(30, "fp32"), (130, "fp32"), (130, "cpu profile")])
-def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at, profile):
-    """Checkpoints before learning_starts (random actions) and mid-episode in training."""
-    straight = small_model(seed=5, **PROFILES[profile])
+#: The environments of the exact-resume test: the linear point mass, and a dm-control pixel task (MuJoCo state).
+RESUME_ENVS = {"point mass": dict(env_id="RoboKoop/LinearPointMass-v0"),
+               "cartpole": dict(env_id="RoboKoop/cartpole-swingup-v0", height=32, width=32, fast_render=True)}
+
+
+@pytest.mark.parametrize("checkpoint_at,profile,task", [(30, "fp32", "point mass"), (130, "fp32", "point mass"),
+                                                        (130, "cpu profile", "point mass"), (130, "fp32", "cartpole")])
+def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at, profile, task):
+    """Checkpoints before learning_starts (random actions) and mid-episode in training; on dm-control too, whose
+    episode in progress (MuJoCo's state, the task's generator) must continue exactly."""
+    straight = small_model(env=pixel_env(5, **RESUME_ENVS[task]), seed=5, **PROFILES[profile])
     straight.learn(230, callback=AtomicCheckpointCallback(checkpoint_at, str(tmp_path), keep=10))
     manifest = json.loads((tmp_path / "latest.json").read_text())
     assert [entry["num_timesteps"] for entry in manifest["history"]] == [*range(checkpoint_at, 230, checkpoint_at), 230]
@@ -126,7 +133,7 @@ def test_resume_then_more_steps_equals_training_straight_through(tmp_path, check
             (tmp_path / entry[name]).unlink()
     (tmp_path / "latest.json").write_text(json.dumps({**manifest["history"][0], "history": manifest["history"][:1]}))
 
-    resumed = load_latest_checkpoint(str(tmp_path), RoboKoop, env=pixel_env(seed=123), device="cpu")
+    resumed = load_latest_checkpoint(str(tmp_path), RoboKoop, env=pixel_env(123, **RESUME_ENVS[task]), device="cpu")
     assert resumed.num_timesteps == checkpoint_at
     resumed.learn(230 - checkpoint_at, reset_num_timesteps=False)
     assert resumed.num_timesteps == 230 and resumed._n_updates == straight._n_updates
