@@ -493,3 +493,22 @@ def test_the_critic_target_reuses_the_gains_predict_solved_and_solves_anew_for_a
     fresh = real(*actor.dynamics.linear_system(), actor.lqr.q, actor.lqr.r, goal + 0.1, actor.lqr.horizon)
     th.testing.assert_close(other[1], fresh[1])
     assert not th.equal(other[1], reused[1])
+
+
+def test_a_zip_saved_before_the_own_head_default_loads_as_it_was_trained(tmp_path):
+    """Such a zip has no head weights and no actor_features in its policy kwargs (the shared latent was the default)."""
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": "shared"})
+    model.learn(60)
+    model.save(tmp_path / "new.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "new.zip")
+    data["policy_kwargs"] = {k: v for k, v in data["policy_kwargs"].items() if k != "actor_features"}  # as the old default wrote it
+    save_to_zip_file(tmp_path / "old.zip", data=data, params=params, pytorch_variables=variables)
+    obs = model.env.reset()
+    loaded = RoboKoop.load(tmp_path / "old.zip", device="cpu")
+    assert loaded.policy.actor.koopman_head is None
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    own = small_model()
+    own.save(tmp_path / "own.zip")
+    assert RoboKoop.load(tmp_path / "own.zip", device="cpu").policy.actor.koopman_head is not None

@@ -37,6 +37,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac import SAC
@@ -264,6 +265,21 @@ class RoboKoop(SAC):
             self.goal_source = "learned latent"
         if self.verbose:
             print(f"RoboKoop: LQR goal from the {self.goal_source}")
+
+    @classmethod
+    def load(cls, path, env: GymEnv | None = None, device: th.device | str = "auto", custom_objects: dict | None = None,
+             print_system_info: bool = False, force_reset: bool = True, **kwargs):
+        """SAC's ``load``; a zip saved before the actor had its own head (``actor_features="own_head"``, the default
+        since then) has no head weights and no ``actor_features`` in its policy kwargs: it is rebuilt with
+        ``actor_features="shared"``, the default it was trained with, so it loads as it was saved."""
+        custom_objects = dict(custom_objects or {})
+        if "policy_kwargs" not in custom_objects:
+            data, params, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, print_system_info=False)
+            policy_kwargs = dict((data or {}).get("policy_kwargs") or {})
+            if "actor_features" not in policy_kwargs and not any(".koopman_head." in k for k in params.get("policy", {})):
+                custom_objects["policy_kwargs"] = {**policy_kwargs, "actor_features": "shared"}
+        return super().load(path, env=env, device=device, custom_objects=custom_objects, print_system_info=print_system_info,
+                            force_reset=force_reset, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "aux_callback", "use_bf16", "bf16_reason"]
