@@ -48,7 +48,7 @@ def test_defaults_are_the_papers():
     assert buffer.full and buffer.size() <= 10 and sorted(buffer.stamps) == list(range(buffer._stamp - 10, buffer._stamp))
 
 
-@pytest.mark.parametrize("actor_features,bf16", [("shared", False), ("own_head", False), ("own_head", True)])
+@pytest.mark.parametrize("actor_features,bf16", [("shared", False), ("own_head", False), ("own_head", True), ("latent_head", True)])
 def test_actor_loss_leaves_the_encoder_without_gradient(actor_features, bf16):
     model = small_model(bf16=bf16, policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
     model.learn(60)
@@ -61,14 +61,16 @@ def test_actor_loss_leaves_the_encoder_without_gradient(actor_features, bf16):
     actor = model.policy.actor
     assert actor.dynamics.omega.grad is not None and float(actor.dynamics.omega.grad.abs().max()) > 0
     assert float(actor.lqr.log_q.grad.abs().max()) > 0 and float(actor.lqr.log_r.grad.abs().max()) > 0
-    if actor_features == "own_head":  # the actor loss trains the actor's own head
+    if actor_features != "shared":  # the actor loss trains the actor's own head
         assert all(float(p.grad.abs().max()) > 0 for p in actor.koopman_head.parameters())
 
 
-def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr():
-    """With actor_features="own_head" the critic and auxiliary step leaves the head as it was (the prediction
-    loss trains the dynamics only), and the deterministic action is the LQR control of the head's latent."""
-    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": "own_head"})
+@pytest.mark.parametrize("actor_features", ["own_head", "latent_head"])
+def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr(actor_features):
+    """With the actor's own head the critic and auxiliary step leaves the head as it was (the prediction
+    loss trains the dynamics only), and the deterministic action is the LQR control of the head's latent:
+    on the encoder's trunk (own_head) or on its latent (latent_head)."""
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
     model.learn(60)
     actor = model.policy.actor
     head_before = [p.detach().clone() for p in actor.koopman_head.parameters()]
@@ -79,7 +81,8 @@ def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr():
     obs = model.env.reset()
     with th.no_grad():
         frames = th.as_tensor(obs).float() / 255.0  # the model's env is channel-first already (VecTransposeImage)
-        z = actor.koopman_head(model.policy.encoder.trunk(frames))
+        encoder = model.policy.encoder
+        z = actor.koopman_head(encoder(frames) if actor_features == "latent_head" else encoder.trunk(frames))
         gain, offset = actor.lqr_gains()
         expected = th.tanh(offset - z @ gain.T)
     low, high = model.action_space.low, model.action_space.high
@@ -178,7 +181,7 @@ def test_auxiliary_losses_can_be_configured_or_switched_off():
 
 
 @pytest.mark.parametrize("kwargs", [dict(dynamics="dense"), dict(controller="mlp"), dict(mu_init="learnable", omega_init="random"),
-                                    dict(actor_features="own_head"), dict(control="per_step")])
+                                    dict(actor_features="own_head"), dict(actor_features="latent_head"), dict(control="per_step")])
 def test_variants_train(kwargs):
     model = small_model(policy_kwargs={**SMALL_POLICY, **kwargs}, diagnostics_interval=5)
     model.learn(70)

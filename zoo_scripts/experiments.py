@@ -96,6 +96,7 @@ LADDER_VARIANTS = {
 #: Ablations run on both the state ladder and pixels (``sample-efficiency --variants n-step-3``).
 SHARED_ABLATIONS = {
     "n-step-3": {"hyper": {"n_step": 3}},
+    "latent-head": {"policy": {"actor_features": "latent_head"}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

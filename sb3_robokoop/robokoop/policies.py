@@ -39,7 +39,7 @@ from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 LOG_STD_BOUNDS = (-10.0, 2.0)
 DYNAMICS = ("spectral", "dense")
 CONTROLLERS = ("lqr", "mlp")
-ACTOR_FEATURES = ("shared", "own_head")
+ACTOR_FEATURES = ("shared", "own_head", "latent_head")
 
 
 def fused_adam_available(optimizer_class: type[th.optim.Optimizer], device: th.device) -> bool:
@@ -64,19 +64,20 @@ class LQRActor(BasePolicy):
     solved once per call and applied to the whole batch. ``controller="mlp"`` replaces the
     LQR mean by a CURL-style MLP head (the contrastive-only ablation), everything else equal.
     ``koopman_head`` (a module, or None): the actor's own head on the detached encoder
-    trunk; its output, not the encoder's, is then the latent z of the LQR.
+    trunk (``head_input="trunk"``) or on the encoder's detached latent (``"latent"``); its
+    output, not the encoder's, is then the latent z of the LQR.
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, features_extractor: BaseFeaturesExtractor,
                  goal_encoder: BaseFeaturesExtractor, dynamics: nn.Module, lqr: LQRCost, log_std_init: float = -1.0,
                  controller: str = "lqr", hidden_dim: int = 1024, normalize_images: bool = True,
-                 koopman_head: nn.Module | None = None) -> None:
+                 koopman_head: nn.Module | None = None, head_input: str = "trunk") -> None:
         super().__init__(observation_space, action_space, features_extractor=features_extractor,
                          normalize_images=normalize_images, squash_output=True)
         action_dim = int(np.prod(action_space.shape))
         features_dim = features_extractor.features_dim
         self.goal_encoder, self.dynamics, self.lqr, self.controller = goal_encoder, dynamics, lqr, controller
-        self.koopman_head = koopman_head
+        self.koopman_head, self.head_input = koopman_head, head_input
         self.log_std = nn.Parameter(th.full((action_dim,), float(log_std_init)))
         self.goal_latent = nn.Parameter(th.zeros(features_dim))
         self.register_buffer("goal_observation", th.zeros(observation_space.shape, dtype=th.float32))
@@ -101,9 +102,12 @@ class LQRActor(BasePolicy):
         self.has_goal_observation.fill_(False)
 
     def koopman_latent(self, encoder: BaseFeaturesExtractor, observations: th.Tensor) -> th.Tensor:
-        """The latent z the LQR acts on for preprocessed observations: the encoder's, or the own head's on its trunk."""
+        """The latent z the LQR acts on for preprocessed observations: the encoder's, or the own head's on its
+        detached trunk or latent."""
         if self.koopman_head is None:
             return encoder(observations)
+        if self.head_input == "latent":
+            return self.koopman_head(encoder(observations).detach())
         return self.koopman_head(encoder.trunk(observations).detach())
 
     def goal(self) -> th.Tensor:
@@ -222,7 +226,10 @@ class RoboKoopPolicy(SACPolicy):
     :param actor_features: ``"own_head"`` (default): the LQR acts on the actor's own Linear +
         LayerNorm over the detached encoder trunk, trained by the actor loss (CURL's and
         To-KPM's routing; chosen on the state ladder, README); ``"shared"``: on the encoder's
-        latent, detached (the actor shapes no features; this package's behaviour before).
+        latent, detached (the actor shapes no features; this package's behaviour before);
+        ``"latent_head"``: the actor's own Linear + LayerNorm over the encoder's detached latent
+        (2n inputs instead of the trunk's, 20000 at 64 px: the critic-shaped latent re-mapped
+        for linear control, at a 1/80 of the head's cost).
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
@@ -306,7 +313,8 @@ class RoboKoopPolicy(SACPolicy):
                               log_std_init=self.actor_kwargs["log_std_init"], controller=opts["controller"],
                               hidden_dim=max(self.critic_kwargs["net_arch"] or [1024]),
                               normalize_images=self.normalize_images,
-                              koopman_head=self.encoder.make_head() if opts["actor_features"] == "own_head" else None,
+                              koopman_head=self._make_actor_head(opts["actor_features"]),
+                              head_input="latent" if opts["actor_features"] == "latent_head" else "trunk",
                               ).to(self.device)
         critic_kwargs = dict(self.critic_kwargs, features_dim=features_dim, share_features_extractor=True)
         self.critic = RoboKoopCritic(features_extractor=self.encoder, **critic_kwargs).to(self.device)
@@ -330,6 +338,15 @@ class RoboKoopPolicy(SACPolicy):
              {"params": list(self.encoder.parameters()) + list(self.contrastive.parameters()), "lr": encoder_lr}],
             lr=lr, **optimizer_kwargs)
         self.koopman_optimizer = self.optimizer_class(self.actor.dynamics.parameters(), lr=opts["koopman_lr"], **optimizer_kwargs)
+
+    def _make_actor_head(self, actor_features: str) -> nn.Module | None:
+        """The actor's own Linear + LayerNorm: on the trunk (``own_head``), on the latent (``latent_head``), or none."""
+        if actor_features == "own_head":
+            return self.encoder.make_head()
+        if actor_features == "latent_head":
+            features_dim = self.encoder.features_dim
+            return nn.Sequential(nn.Linear(features_dim, features_dim), nn.LayerNorm(features_dim))
+        return None
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -372,14 +372,20 @@ class RoboKoop(SAC):
         key_images = [observations[:, 0], bootstrap, later.flatten(0, 1)]
         key_input = self.policy.augment(th.cat(key_images), dtype)
         encoder, key_encoder, head = self.policy.encoder, self.policy.key_encoder, self.policy.actor.koopman_head
+        on_latent = self.policy.actor.head_input == "latent"
         with self._autocast():
             query_trunk = encoder.trunk(query_input)
             latents = encoder.project(query_trunk)
-            actor_latents = None if head is None else head(query_trunk.detach()).float()
+            if head is not None:
+                actor_latents = head((latents if on_latent else query_trunk).detach()).float()
             with th.no_grad():
                 key_trunk = key_encoder.trunk(key_input)
-                keys = key_encoder.project(key_trunk).float()
-                koopman_keys = keys[batch_size:] if head is None else head(key_trunk[batch_size:]).float()  # o_{t+1..}
+                key_latents = key_encoder.project(key_trunk)
+                keys = key_latents.float()
+                if head is None:
+                    koopman_keys = keys[batch_size:]
+                else:  # o_{t+1..}
+                    koopman_keys = head((key_latents if on_latent else key_trunk)[batch_size:]).float()
         positives, next_latents = keys[:batch_size], keys[batch_size : 2 * batch_size]
         next_koopman, later = koopman_keys.split([batch_size, len(key_input) - 2 * batch_size])
         later = later.reshape(n_pred, -1, next_koopman.shape[-1])
