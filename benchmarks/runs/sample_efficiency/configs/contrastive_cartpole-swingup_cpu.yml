@@ -2,7 +2,7 @@ RoboKoop/cartpole-swingup-v0:
   alpha_beta: 0.5
   alpha_lr: 0.0001
   batch_size: 64
-  bf16: true
+  bf16: auto
   buffer_size: 100000
   callback:
   - sb3_robokoop.callbacks.AuxiliaryLossCallback:
