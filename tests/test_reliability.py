@@ -230,3 +230,34 @@ def test_stress_ten_times_the_learning_rates_stays_finite():
     assert all(th.isfinite(p).all() for p in model.policy.parameters())
     mu = model.policy.actor.dynamics.mu.detach()
     assert float(mu.min()) >= -0.5 and float(mu.max()) <= -0.01
+
+
+def test_a_non_finite_actor_loss_stops_before_the_actor_and_temperature_steps(tmp_path, monkeypatch):
+    """The actor's check, reached by a NaN log-probability in the actor step alone (the critic target's, under
+    no_grad, stays finite): the error names actor_loss; the actor's own parameters (the head, Q, R, the goal
+    latent, the std), its optimiser, the temperature and its optimiser are as before, and so is the
+    checkpoint. The critic's step of that gradient step, which comes first (SAC's order: the actor is
+    trained on the updated critic), has been applied."""
+    model = small_model()
+    model.learn(60, callback=AtomicCheckpointCallback(60, str(tmp_path)))
+    checkpoint = (tmp_path / "step_60.zip").read_bytes()
+    actor = model.policy.actor
+    real = actor.action_log_prob_from_features
+
+    def nan_when_training_the_actor(*args, **kwargs):
+        actions, log_prob = real(*args, **kwargs)
+        return (actions, log_prob * float("nan")) if th.is_grad_enabled() else (actions, log_prob)
+
+    monkeypatch.setattr(actor, "action_log_prob_from_features", nan_when_training_the_actor)
+    optimizers = (model.actor.optimizer, model.ent_coef_optimizer)
+    # the actor loss's own parameters (the dynamics also take the prediction loss's step in the critic update)
+    own = [*actor.lqr.parameters(), *actor.koopman_head.parameters(), actor.log_std, actor.goal_latent, model.log_ent_coef]
+    before = [p.detach().clone() for p in own]
+    states = [[v.clone() for s in o.state_dict()["state"].values() for v in s.values()] for o in optimizers]
+    with pytest.raises(FloatingPointError, match=r"actor_loss became non-finite"):
+        model.learn(60, reset_num_timesteps=False, callback=AtomicCheckpointCallback(1, str(tmp_path)))
+    after = [p.detach() for p in own]
+    assert all(th.equal(a, b) for a, b in zip(after, before))
+    assert all(th.equal(a, b) for old, o in zip(states, optimizers)
+               for a, b in zip(old, [v for s in o.state_dict()["state"].values() for v in s.values()]))
+    assert (tmp_path / "step_60.zip").read_bytes() == checkpoint
