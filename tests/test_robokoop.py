@@ -515,3 +515,24 @@ def test_a_zip_saved_before_the_own_head_default_loads_as_it_was_trained(tmp_pat
     own = small_model()
     own.save(tmp_path / "own.zip")
     assert RoboKoop.load(tmp_path / "own.zip", device="cpu").policy.actor.koopman_head is not None
+
+
+def test_actor_diagnostics_against_numpy():
+    """The logged explanation of the actor: gain norm, the pre-tanh mean's spread, the exploration std, and the
+    batch spread of the actor's latent beside the critic's, recomputed with NumPy from the same tensors."""
+    model = small_model()
+    model.learn(60)
+    actor = model.policy.actor
+    th.manual_seed(0)
+    y, z = th.randn(32, 32) * 0.1, th.randn(32, 32)
+    with th.no_grad():
+        gains = actor.lqr_gains()
+        out = model._actor_diagnostics(y, gains, z)
+    gain, offset = (g.numpy().astype(np.float64) for g in gains)
+    mean = offset - y.numpy().astype(np.float64) @ gain.T
+    assert out["diagnostics/gain_norm"] == pytest.approx(np.linalg.norm(gain), rel=1e-5)
+    assert out["diagnostics/mean_spread"] == pytest.approx(mean.std(axis=0, ddof=1).mean(), rel=1e-4)
+    assert out["diagnostics/mean_abs"] == pytest.approx(np.abs(mean).mean(), rel=1e-4)
+    assert out["diagnostics/exploration_std"] == pytest.approx(np.exp(actor.log_std.detach().numpy()).mean(), rel=1e-6)
+    assert out["diagnostics/actor_latent_spread"] == pytest.approx(y.numpy().std(axis=0, ddof=1).mean(), rel=1e-5)
+    assert out["diagnostics/critic_latent_spread"] == pytest.approx(z.numpy().std(axis=0, ddof=1).mean(), rel=1e-5)

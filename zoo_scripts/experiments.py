@@ -230,7 +230,8 @@ def random_action_return(task: str, episodes: int) -> dict:
 DIAGNOSTICS = ("diagnostics/gain_norm", "diagnostics/b_norm", "koopman/dt", "diagnostics/mean_spread",
                "diagnostics/exploration_std", "koopman/closed_loop_spectral_radius", "koopman/q_mean", "koopman/r_mean",
                "diagnostics/encoder_grad_critic_loss", "diagnostics/encoder_grad_contrastive_loss",
-               "diagnostics/encoder_grad_prediction_loss")
+               "diagnostics/encoder_grad_prediction_loss", "diagnostics/actor_latent_spread",
+               "diagnostics/critic_latent_spread")
 
 
 def run_diagnostics(experiment: str, variant: str, seed: int) -> dict[str, float]:

@@ -462,14 +462,18 @@ class RoboKoop(SAC):
             out[f"diagnostics/encoder_grad_{name.split('/')[-1]}"] = 0.0 if grad is None else grad.norm().item()
         return out
 
-    def _actor_diagnostics(self, latents: th.Tensor, gains) -> dict[str, float]:
-        """What explains the actor's learning: the LQR gain and B, and the state-dependent spread of the
-        pre-tanh mean over the batch against the exploration std it competes with."""
+    def _actor_diagnostics(self, latents: th.Tensor, gains, critic_latents: th.Tensor) -> dict[str, float]:
+        """What explains the actor's learning: the LQR gain and B, the state-dependent spread of the
+        pre-tanh mean over the batch against the exploration std it competes with, and how much the
+        actor's latent varies over the batch beside the critic's (an own head that has not learned
+        the state gives a near-constant latent, hence a near-constant action)."""
         actor = self.policy.actor
         with th.no_grad():
             mean = actor.mean_from_features(latents, gains)
             out = {"diagnostics/mean_spread": mean.std(dim=0).mean().item(), "diagnostics/mean_abs": mean.abs().mean().item(),
-                   "diagnostics/exploration_std": actor._log_std().exp().mean().item()}
+                   "diagnostics/exploration_std": actor._log_std().exp().mean().item(),
+                   "diagnostics/actor_latent_spread": latents.std(dim=0).mean().item(),
+                   "diagnostics/critic_latent_spread": critic_latents.std(dim=0).mean().item()}
             if gains is not None:
                 _, b = actor.dynamics.linear_system()
                 out.update({"diagnostics/gain_norm": gains[0].norm().item(), "diagnostics/b_norm": b.norm().item()})
@@ -487,7 +491,7 @@ class RoboKoop(SAC):
             q_pi = th.cat(critic.q_values(critic_latents, actions), dim=1).min(dim=1, keepdim=True).values
         actor_loss = (self._entropy_coefficient() * log_prob - q_pi).mean()
         self._check_finite("actor_loss", actor_loss)
-        logs = self._actor_diagnostics(latents, gains) if self._is_diagnostic_step() else {}
+        logs = self._actor_diagnostics(latents, gains, critic_latents) if self._is_diagnostic_step() else {}
         actor.optimizer.zero_grad()
         actor_loss.backward()
         actor.optimizer.step()
