@@ -184,8 +184,8 @@ class SequenceReplayBuffer(ReplayBuffer):
             rewards=to(step_rewards[:, :1]),
             dones=to(step_dones[:, :1]),
             mask=to(mask.astype(np.float32)),
-            step_rewards=to(step_rewards * mask),
-            step_dones=to(step_dones * mask),
+            step_rewards=to(step_rewards),
+            step_dones=to(step_dones),
         )
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:

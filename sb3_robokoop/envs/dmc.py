@@ -194,22 +194,23 @@ class DMCPixels(gym.Env):
             reach = self.physics.named.model.body_pos["hand", "x"] + self.physics.named.model.body_pos["finger", "x"]
             if target.shape != (2,) or not np.isfinite(target).all() or np.linalg.norm(target) > reach:
                 raise ValueError(f"target must be an (x, y) pair within the arm's reach ({reach:.2f}), got {target.tolist()!r}")
-            state, target_pos = self.physics.get_state().copy(), self.physics.named.model.geom_pos["target"].copy()
-            with self.physics.reset_context():
-                self._place_fingertip(target)
-            frame = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
-            self.physics.named.model.geom_pos["target"] = target_pos
-            with self.physics.reset_context():
-                self.physics.set_state(state)
+            target_pos = self.physics.named.model.geom_pos["target"].copy()
+            frame = self._render_configuration(lambda: self._place_fingertip(target))
+            self.physics.named.model.geom_pos["target"] = target_pos  # the episode's own target
             return frame
         if self._goal is None and self.domain in ("cartpole", "ball_in_cup"):
-            state = self.physics.get_state().copy()
-            with self.physics.reset_context():
-                self._set_goal_state()
-            self._goal = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
-            with self.physics.reset_context():
-                self.physics.set_state(state)
+            self._goal = self._render_configuration(self._set_goal_state)
         return None if self._goal is None else self._goal.copy()
+
+    def _render_configuration(self, configure) -> np.ndarray:
+        """The frame of the physics as ``configure()`` leaves it; the episode's state is restored afterwards."""
+        state = self.physics.get_state().copy()
+        with self.physics.reset_context():
+            configure()
+        frame = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
+        with self.physics.reset_context():
+            self.physics.set_state(state)
+        return frame
 
     # ----------------------------------------------------------------------------------
     # Snapshots, for exact resume (sb3_robokoop.training_state)

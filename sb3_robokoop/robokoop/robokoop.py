@@ -266,20 +266,20 @@ class RoboKoop(SAC):
         if self.verbose:
             print(f"RoboKoop: LQR goal from the {self.goal_source}")
 
-    @classmethod
-    def load(cls, path, env: GymEnv | None = None, device: th.device | str = "auto", custom_objects: dict | None = None,
-             print_system_info: bool = False, force_reset: bool = True, **kwargs):
-        """SAC's ``load``; a zip saved before the actor had its own head (``actor_features="own_head"``, the default
-        since then) has no head weights and no ``actor_features`` in its policy kwargs: it is rebuilt with
-        ``actor_features="shared"``, the default it was trained with, so it loads as it was saved."""
-        custom_objects = dict(custom_objects or {})
-        if "policy_kwargs" not in custom_objects:
-            data, params, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, print_system_info=False)
-            policy_kwargs = dict((data or {}).get("policy_kwargs") or {})
-            if "actor_features" not in policy_kwargs and not any(".koopman_head." in k for k in params.get("policy", {})):
-                custom_objects["policy_kwargs"] = {**policy_kwargs, "actor_features": "shared"}
-        return super().load(path, env=env, device=device, custom_objects=custom_objects, print_system_info=print_system_info,
-                            force_reset=force_reset, **kwargs)
+    def set_parameters(self, load_path_or_dict, exact_match: bool = True, device: th.device | str = "auto") -> None:
+        """SB3's ``set_parameters`` (which ``load`` calls); parameters saved before the actor had its own head
+        (``actor_features="own_head"``, the default since then) have no head weights, and their policy kwargs no
+        ``actor_features``: the policy is rebuilt first with ``actor_features="shared"``, the default they were
+        trained with, so such a zip loads as it was saved."""
+        params = load_path_or_dict
+        if not isinstance(params, dict):
+            _, params, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
+        policy_kwargs = self.policy_kwargs or {}
+        if (self.policy.actor.koopman_head is not None and "actor_features" not in policy_kwargs
+                and not any(".koopman_head." in key for key in params.get("policy", {}))):
+            self.policy_kwargs = {**policy_kwargs, "actor_features": "shared"}
+            self._setup_model()
+        super().set_parameters(params, exact_match=exact_match, device=device)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "aux_callback", "use_bf16", "bf16_reason"]
