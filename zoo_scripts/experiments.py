@@ -97,6 +97,8 @@ LADDER_VARIANTS = {
 SHARED_ABLATIONS = {
     "n-step-3": {"hyper": {"n_step": 3}},
     "latent-head": {"policy": {"actor_features": "latent_head"}},
+    "fp32-q-heads": {"hyper": {"fp32_q_heads": True}},
+    "q-init-10": {"policy": {"q_init": 10.0}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

@@ -201,7 +201,7 @@ class RoboKoopCritic(ContinuousCritic):
         return [p for q_net in self.q_networks for p in q_net.parameters()]
 
     def q_values(self, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
-        qvalue_input = th.cat([features, actions.to(features.dtype)], dim=1)
+        qvalue_input = th.cat([features.float(), actions.float()], dim=1)  # autocast, where on, casts it for the Linear
         return tuple(q_net(qvalue_input).float() for q_net in self.q_networks)
 
 

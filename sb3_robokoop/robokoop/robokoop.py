@@ -114,6 +114,10 @@ class RoboKoop(SAC):
         ``"auto"`` (the CPU profile's setting): only where the processor runs bf16 natively
         (AVX512_BF16 or AMX on x86, a GPU with bf16), else fp32 (``sb3_robokoop.precision``).
         ``use_bf16`` is the resolved choice, ``bf16_reason`` why; ``verbose=1`` prints both.
+    :param fp32_q_heads: keep the Q networks in fp32 when bf16 is on (the encoders stay in bf16).
+        bf16 keeps 8 significant bits, so a Q value near 100 (cartpole's early returns at action
+        repeat 8) is rounded to steps of 0.5, the size of the TD errors and action differences the
+        critic has to resolve (issue 12). The Q networks are about a tenth of the step's work.
     :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
     """
 
@@ -148,6 +152,7 @@ class RoboKoop(SAC):
         actor_update_freq: int = 1,
         prediction_batch_fraction: float = 0.25,
         bf16: bool | str = False,
+        fp32_q_heads: bool = False,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -177,6 +182,9 @@ class RoboKoop(SAC):
             raise ValueError(f"prediction_batch_fraction must be in (0, 1], got {prediction_batch_fraction!r}")
         self.bf16, self.diagnostics_interval = check_bf16_setting(bf16), diagnostics_interval
         self.prediction_batch_fraction = prediction_batch_fraction
+        if not isinstance(fp32_q_heads, bool):
+            raise ValueError(f"fp32_q_heads must be True or False, got {fp32_q_heads!r}")
+        self.fp32_q_heads = fp32_q_heads
         if isinstance(env, str):
             env = gym.make(env)
         if env is not None:
@@ -323,6 +331,10 @@ class RoboKoop(SAC):
     def _autocast(self):
         return th.autocast(device_type=self.device.type, dtype=th.bfloat16, enabled=self.use_bf16)
 
+    def _q_autocast(self):
+        """The Q networks' precision: bf16 with the encoders unless ``fp32_q_heads``."""
+        return th.autocast(device_type=self.device.type, dtype=th.bfloat16, enabled=self.use_bf16 and not self.fp32_q_heads)
+
     def _set_learning_rates(self) -> None:
         """Schedule the actor and critic learning rates; the encoder group follows the critic unless encoder_lr is set."""
         lr = self.lr_schedule(self._current_progress_remaining)
@@ -416,7 +428,7 @@ class RoboKoop(SAC):
         latents, targets = encodings.latents, encodings.targets
         critic = self.policy.critic
         target_q = self._critic_target(encodings, returns, goal)
-        with self._autocast():
+        with self._q_autocast():
             current_q = critic.q_values(latents, batch.actions[:, 0])
         critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
         losses = {"train/critic_loss": critic_loss}
@@ -445,7 +457,7 @@ class RoboKoop(SAC):
         actor = self.policy.actor
         with th.no_grad():
             next_actions, next_log_prob = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains(goal))
-            with self._autocast():
+            with self._q_autocast():
                 next_q = th.cat(self.policy.critic_target.q_values(encodings.next_latents, next_actions), dim=1)
             next_q = next_q.min(dim=1, keepdim=True).values - self._entropy_coefficient() * next_log_prob.reshape(-1, 1)
             return returns.returns + returns.discounts * next_q
@@ -487,7 +499,7 @@ class RoboKoop(SAC):
         gains = actor.lqr_gains(goal)
         actions, log_prob = actor.action_log_prob_from_features(latents, gains)
         log_prob = log_prob.reshape(-1, 1)
-        with self._autocast():
+        with self._q_autocast():
             q_pi = th.cat(critic.q_values(critic_latents, actions), dim=1).min(dim=1, keepdim=True).values
         actor_loss = (self._entropy_coefficient() * log_prob - q_pi).mean()
         self._check_finite("actor_loss", actor_loss)
