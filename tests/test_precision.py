@@ -1,5 +1,7 @@
 """bf16 only where the processor has it: ``bf16="auto"`` against the CPU's own report."""
 
+import copy
+
 import gymnasium as gym
 import pytest
 import torch as th
@@ -53,3 +55,39 @@ def test_auto_is_resolved_again_on_load(tmp_path, monkeypatch):
     monkeypatch.setattr(precision, "cpu_has_native_bf16", lambda: (False, "patched: emulated"))
     loaded = RoboKoop.load(tmp_path / "m.zip", device="cpu")
     assert loaded.bf16 == "auto" and not loaded.use_bf16 and "emulated" in loaded.bf16_reason
+
+
+@pytest.mark.parametrize("fp32_q_heads", [False, True])
+def test_fp32_q_heads_resolve_what_bf16_rounds_away(fp32_q_heads):
+    """Two Q values near 100 (the last bias set to 100) about 0.1 apart: bf16 Q heads put both on
+    bf16's 0.5-wide grid there, fp32 heads keep the difference that a float64 copy of the network gives."""
+    env = gym.make("RoboKoop/LinearPointMass-v0", observation="state")
+    model = RoboKoop("MlpPolicy", env, bf16=True, fp32_q_heads=fp32_q_heads, buffer_size=10, device="cpu", seed=0)
+    q_net = model.policy.critic.q_networks[0]
+    reference = copy.deepcopy(q_net).double()
+    with th.no_grad():
+        q_net[-1].bias.fill_(100.0)
+        reference[-1].bias.fill_(100.0)
+        features, direction = th.randn(2, model.policy.encoder.features_dim, dtype=th.float64)
+        actions = th.zeros(2, 2, dtype=th.float64)
+
+        def exact(step):
+            inputs = th.stack([features, features + step * direction])
+            return reference(th.cat([inputs, actions], 1)).squeeze(1)
+
+        slope = (exact(1e-4)[1] - exact(1e-4)[0]) / 1e-4
+        inputs = th.stack([features, features + 0.1 / slope * direction]).float()
+        with model._q_autocast():
+            q = model.policy.critic.q_values(inputs, actions.float())[0].squeeze(1)
+        truth = reference(th.cat([inputs.double(), actions], 1)).squeeze(1)
+    assert 0.05 < abs((truth[1] - truth[0]).item()) < 0.2
+    if fp32_q_heads:
+        assert q.dtype == th.float32 and (q.double() - truth).abs().max().item() < 1e-4
+    else:
+        assert th.all(th.remainder(q, 0.5) == 0)  # bf16's grid on [64, 128)
+
+
+@pytest.mark.parametrize("bad", ["yes", 1, None])
+def test_fp32_q_heads_must_be_a_bool(bad):
+    with pytest.raises(ValueError, match="fp32_q_heads must be True or False"):
+        RoboKoop("MlpPolicy", gym.make("RoboKoop/LinearPointMass-v0", observation="state"), fp32_q_heads=bad)
