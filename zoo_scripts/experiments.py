@@ -99,6 +99,7 @@ SHARED_ABLATIONS = {
     "latent-head": {"policy": {"actor_features": "latent_head"}},
     "fp32-q-heads": {"hyper": {"fp32_q_heads": True}},
     "q-init-10": {"policy": {"q_init": 10.0}},
+    "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

@@ -15,6 +15,12 @@ Modules, and which losses train them (CURL's routing, not SB3's shared-extractor
   ``koopman_optimizer`` (the paper's Koopman fit lr).
 - ``critic`` twin Q networks on ``(z, u)``: the critic loss; ``critic_target``: EMA (``tau``).
 - ``contrastive`` (the bilinear W): the contrastive loss.
+
+How the encoder's losses are stepped (``encoder_updates``): ``"joint"`` sums the critic, contrastive
+and prediction losses and takes one Adam step (``critic.optimizer``, which then holds W too);
+``"per_loss"`` gives the auxiliary losses their own Adam over the encoder and W
+(``auxiliary_optimizer``), as CURL's code does, so Adam scales the contrastive gradient on its own
+instead of letting the critic's, several times larger, set the step.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ LOG_STD_BOUNDS = (-10.0, 2.0)
 DYNAMICS = ("spectral", "dense")
 CONTROLLERS = ("lqr", "mlp")
 ACTOR_FEATURES = ("shared", "own_head", "latent_head")
+ENCODER_UPDATES = ("joint", "per_loss")
 
 
 def fused_adam_available(optimizer_class: type[th.optim.Optimizer], device: th.device) -> bool:
@@ -233,6 +240,9 @@ class RoboKoopPolicy(SACPolicy):
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
+    :param encoder_updates: ``"joint"`` (default): one Adam step on the sum of the critic and
+        auxiliary losses; ``"per_loss"``: the auxiliary losses step the encoder and W with their
+        own Adam (CURL's encoder and CPC optimisers), the critic loss through the critic's.
     :param augmentation_noise: multiplicative noise scale for state observations (MlpPolicy).
     """
 
@@ -267,6 +277,7 @@ class RoboKoopPolicy(SACPolicy):
         actor_features: str = "own_head",
         koopman_lr: float = 1e-3,
         encoder_lr: float | None = None,
+        encoder_updates: str = "joint",
         augmentation_noise: float = 0.01,
     ) -> None:
         if use_sde:
@@ -277,6 +288,8 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         if actor_features not in ACTOR_FEATURES:
             raise ValueError(f"actor_features must be one of {ACTOR_FEATURES}, got {actor_features!r}")
+        if encoder_updates not in ENCODER_UPDATES:
+            raise ValueError(f"encoder_updates must be one of {ENCODER_UPDATES}, got {encoder_updates!r}")
         if not share_features_extractor:
             raise ValueError("RoboKoop shares one encoder between actor and critic (share_features_extractor must be True)")
         if isinstance(observation_space, spaces.Box) and features_extractor_class is KoopmanCnnEncoder:
@@ -284,8 +297,8 @@ class RoboKoopPolicy(SACPolicy):
                 raise ValueError(f"CnnPolicy needs uint8 image observations, got {observation_space}; use MlpPolicy for vectors")
         self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init, dt_range=dt_range,
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
-                                    actor_features=actor_features,
-                                    koopman_lr=koopman_lr, encoder_lr=encoder_lr, augmentation_noise=augmentation_noise)
+                                    actor_features=actor_features, koopman_lr=koopman_lr, encoder_lr=encoder_lr,
+                                    encoder_updates=encoder_updates, augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
                          activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
                          features_extractor_kwargs=features_extractor_kwargs, normalize_images=normalize_images,
@@ -333,10 +346,14 @@ class RoboKoopPolicy(SACPolicy):
         actor_params = [p for name, p in self.actor.named_parameters() if not name.startswith(shared)]
         self.actor.optimizer = self.optimizer_class(actor_params, lr=lr, **optimizer_kwargs)
         encoder_lr = opts["encoder_lr"] if opts["encoder_lr"] is not None else lr
+        encoder_params, contrastive_params = list(self.encoder.parameters()), list(self.contrastive.parameters())
+        per_loss = opts["encoder_updates"] == "per_loss"
         self.critic.optimizer = self.optimizer_class(
             [{"params": self.critic.q_parameters()},
-             {"params": list(self.encoder.parameters()) + list(self.contrastive.parameters()), "lr": encoder_lr}],
+             {"params": encoder_params if per_loss else encoder_params + contrastive_params, "lr": encoder_lr}],
             lr=lr, **optimizer_kwargs)
+        self.auxiliary_optimizer = (self.optimizer_class(encoder_params + contrastive_params, lr=encoder_lr, **optimizer_kwargs)
+                                    if per_loss else None)
         self.koopman_optimizer = self.optimizer_class(self.actor.dynamics.parameters(), lr=opts["koopman_lr"], **optimizer_kwargs)
 
     def _make_actor_head(self, actor_features: str) -> nn.Module | None:

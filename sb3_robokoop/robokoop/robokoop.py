@@ -294,7 +294,8 @@ class RoboKoop(SAC):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
-        return [*state_dicts, "policy.koopman_optimizer"], tensors
+        extra = ["policy.koopman_optimizer"] + (["policy.auxiliary_optimizer"] if self.policy.auxiliary_optimizer else [])
+        return [*state_dicts, *extra], tensors
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4, tb_log_name: str = "RoboKoop",
               reset_num_timesteps: bool = True, progress_bar: bool = False):
@@ -445,11 +446,31 @@ class RoboKoop(SAC):
             logs.update(self._encoder_gradient_norms(losses))
         critic.optimizer.zero_grad()
         self.policy.koopman_optimizer.zero_grad()
-        total.backward()
-        critic.optimizer.step()
+        auxiliary_optimizer = self.policy.auxiliary_optimizer
+        if auxiliary_optimizer is not None and len(losses) > 1:
+            self._step_per_loss(critic_loss, total - critic_loss, auxiliary_optimizer)
+        else:
+            total.backward()
+            critic.optimizer.step()
         if "train/prediction_loss" in losses:
             self.policy.koopman_optimizer.step()
         return encodings, logs
+
+    def _step_per_loss(self, critic_loss: th.Tensor, auxiliary_loss: th.Tensor, auxiliary_optimizer: th.optim.Optimizer) -> None:
+        """``encoder_updates="per_loss"``: the critic loss's gradient steps the Q networks and the encoder through the
+        critic's Adam, the auxiliary losses' gradient steps the encoder and W through their own (CURL's routing).
+        Both gradients are taken before either step (each step changes the encoder in place)."""
+        encoder_params = list(self.policy.encoder.parameters())
+        auxiliary_optimizer.zero_grad()
+        critic_loss.backward(retain_graph=True)
+        critic_grads = [p.grad for p in encoder_params]
+        for p in encoder_params:
+            p.grad = None
+        auxiliary_loss.backward()  # also the dynamics' gradient of the prediction loss (koopman_optimizer)
+        auxiliary_optimizer.step()
+        for p, grad in zip(encoder_params, critic_grads):
+            p.grad = grad
+        self.policy.critic.optimizer.step()
 
     def _critic_target(self, encodings: Encodings, returns: NStepReturns, goal=None) -> th.Tensor:
         """``G_t + gamma^n' (1 - d) (min_i Q_targ,i(z_{t+n'}, u') - alpha log pi(u' | y_{t+n'}))``, u' sampled; no
