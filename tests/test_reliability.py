@@ -91,6 +91,7 @@ PROFILES = {
     "cpu profile": dict(bf16=True, prediction_batch_fraction=0.25,
                         policy_kwargs={**SMALL_POLICY, "features_extractor_kwargs": {
                             **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True}}),
+    "per-loss encoder": dict(policy_kwargs={**SMALL_POLICY, "encoder_updates": "per_loss"}),
 }
 
 
@@ -109,9 +110,15 @@ def test_same_seed_same_parameters_different_seed_different(profile):
     assert not th.equal(_params(a), _params(c))
 
 
+def _optimizers(model):
+    """Every optimiser of a RoboKoop model (the auxiliary one only with ``encoder_updates="per_loss"``)."""
+    optimizers = [model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer, model.policy.koopman_optimizer,
+                  model.policy.auxiliary_optimizer]
+    return [o for o in optimizers if o is not None]
+
+
 def _optimizer_states(model):
-    optimizers = [model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer, model.policy.koopman_optimizer]
-    return [th.cat([v.flatten().float() for s in o.state_dict()["state"].values() for v in s.values()]) for o in optimizers]
+    return [th.cat([v.flatten().float() for s in o.state_dict()["state"].values() for v in s.values()]) for o in _optimizers(model)]
 
 
 #: The environments of the exact-resume test: the linear point mass, and a dm-control pixel task (MuJoCo state).
@@ -120,7 +127,8 @@ RESUME_ENVS = {"point mass": dict(env_id="RoboKoop/LinearPointMass-v0"),
 
 
 @pytest.mark.parametrize("checkpoint_at,profile,task", [(30, "fp32", "point mass"), (130, "fp32", "point mass"),
-                                                        (130, "cpu profile", "point mass"), (130, "fp32", "cartpole")])
+                                                        (130, "cpu profile", "point mass"), (130, "per-loss encoder", "point mass"),
+                                                        (130, "fp32", "cartpole")])
 def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at, profile, task):
     """Checkpoints before learning_starts (random actions) and mid-episode in training; on dm-control too, whose
     episode in progress (MuJoCo's state, the task's generator) must continue exactly."""
@@ -188,7 +196,7 @@ POISONS = {
 
 def _all_state(model):
     tensors = [*model.policy.state_dict().values(), model.log_ent_coef.detach()]
-    for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer, model.policy.koopman_optimizer):
+    for optimizer in _optimizers(model):
         tensors += [v for state in optimizer.state_dict()["state"].values() for v in state.values() if th.is_tensor(v)]
     return [t.detach().clone() for t in tensors]
 

@@ -536,3 +536,32 @@ def test_actor_diagnostics_against_numpy():
     assert out["diagnostics/exploration_std"] == pytest.approx(np.exp(actor.log_std.detach().numpy()).mean(), rel=1e-6)
     assert out["diagnostics/actor_latent_spread"] == pytest.approx(y.numpy().std(axis=0, ddof=1).mean(), rel=1e-5)
     assert out["diagnostics/critic_latent_spread"] == pytest.approx(z.numpy().std(axis=0, ddof=1).mean(), rel=1e-5)
+
+
+@pytest.mark.parametrize("encoder_updates", ["joint", "per_loss"])
+def test_encoder_updates_one_adam_step_or_one_per_loss(encoder_updates):
+    """Adam's first step moves each element by lr * g / (|g| + eps), about lr wherever g != 0 (a hand formula).
+    One joint step moves the encoder by about lr everywhere; per loss, the critic's and the auxiliary losses'
+    steps add up: about 2 lr where their gradients agree in sign, about 0 where they do not. W takes one
+    step in both."""
+    lr = 1e-3
+    model = small_model(learning_starts=40, learning_rate=lr, policy_kwargs={**SMALL_POLICY, "encoder_updates": encoder_updates})
+    model.learn(40)
+    encoder = [p.detach().clone() for p in model.policy.encoder.parameters()]
+    w = model.policy.contrastive.W.detach().clone()
+    model.learn(1, reset_num_timesteps=False)  # exactly one gradient step
+    assert model._n_updates == 1
+    moves = th.cat([(p.detach() - p0).abs().flatten() for p, p0 in zip(model.policy.encoder.parameters(), encoder)]) / lr
+    moved = moves[moves > 0.01]
+    assert len(moved) > 0.1 * len(moves)
+    assert ((model.policy.contrastive.W - w).abs() / lr).max().item() == pytest.approx(1.0, abs=0.01)
+    if encoder_updates == "joint":
+        assert moved.max().item() == pytest.approx(1.0, abs=0.01)
+    else:
+        assert moved.max().item() == pytest.approx(2.0, abs=0.02) and (moved > 1.5).float().mean().item() > 0.2
+        assert model.policy.auxiliary_optimizer is not None
+
+
+def test_encoder_updates_is_checked():
+    with pytest.raises(ValueError, match="encoder_updates must be one of"):
+        small_model(policy_kwargs={**SMALL_POLICY, "encoder_updates": "curl"})
