@@ -15,7 +15,8 @@ from tests.helpers import episode_returns  # noqa: E402
 from zoo_scripts import experiments  # noqa: E402
 
 
-@pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "sac", "init-constant-random", "robokoop-shared"])
+@pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "sac", "init-constant-random", "robokoop-shared",
+                                     "robokoop-joint"])
 def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp_path, variant):
     algo, path = experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)
     entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-v0"]
@@ -27,8 +28,10 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
     assert algo == "robokoop" and entry["env_kwargs"] == base["env_kwargs"]
     policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the zoo evaluates this string the same way
     expected = {"dense": {"dynamics": "dense"}, "contrastive": {"controller": "mlp"},
-                "init-constant-random": {"mu_init": "constant", "omega_init": "random", "actor_features": "shared"},
-                "robokoop-shared": {"actor_features": "shared"}}.get(variant, {})
+                "init-constant-random": {"mu_init": "constant", "omega_init": "random", "actor_features": "shared",
+                                         "encoder_updates": "joint"},
+                "robokoop-shared": {"actor_features": "shared", "encoder_updates": "joint"},
+                "robokoop-joint": {"encoder_updates": "joint"}}.get(variant, {})
     assert {k: policy_kwargs[k] for k in expected} == expected
     assert {k: v for k, v in policy_kwargs.items() if k not in expected} == eval(base["policy_kwargs"], {"dict": dict})
     callbacks = entry.get("callback", [])
@@ -221,3 +224,14 @@ def test_retargeting_reports_every_goal_and_arm_and_the_true_state_lqr_reaches_e
         assert row["not re-targeted"]["final_distance"] > 0.1  # the untrained model goes nowhere in particular
     means = report["mean_final_distance"]
     assert report["targets"]["re-targeted / not re-targeted <= 0.25"] == pytest.approx(means["re-targeted"] / means["not re-targeted"])
+
+
+def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatch):
+    """``sample-efficiency --variants robokoop`` resumes the runs that stand for it instead of starting new ones."""
+    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    commands = []
+    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    experiments.train("sample_efficiency", "robokoop", "cartpole-swingup", 1, 40_000, "cpu", 10_000, 10)
+    folder = commands[0][commands[0].index("-f") + 1]
+    assert folder == str(tmp_path / "sample_efficiency" / "per-loss-encoder" / "seed1")
+    assert not (tmp_path / "sample_efficiency" / "robokoop").exists()

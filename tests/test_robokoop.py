@@ -517,6 +517,25 @@ def test_a_zip_saved_before_the_own_head_default_loads_as_it_was_trained(tmp_pat
     assert RoboKoop.load(tmp_path / "own.zip", device="cpu").policy.actor.koopman_head is not None
 
 
+def test_a_zip_saved_before_the_per_loss_default_loads_and_trains_as_it_was_trained(tmp_path):
+    """Such a zip has no auxiliary optimiser and no encoder_updates in its policy kwargs (joint was the default)."""
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    model = small_model(policy_kwargs={**SMALL_POLICY, "encoder_updates": "joint"})
+    model.learn(60)
+    model.save(tmp_path / "new.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "new.zip")
+    assert "policy.auxiliary_optimizer" not in params
+    data["policy_kwargs"] = {k: v for k, v in data["policy_kwargs"].items() if k != "encoder_updates"}
+    save_to_zip_file(tmp_path / "old.zip", data=data, params=params, pytorch_variables=variables)
+    loaded = RoboKoop.load(tmp_path / "old.zip", env=model.env, device="cpu")
+    assert loaded.policy.auxiliary_optimizer is None and loaded.policy.koopman_options["encoder_updates"] == "joint"
+    obs = model.env.reset()
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    loaded.learn(5, reset_num_timesteps=False)  # its optimisers' states fit: training goes on
+    assert small_model().policy.auxiliary_optimizer is not None  # the default now
+
+
 def test_actor_diagnostics_against_numpy():
     """The logged explanation of the actor: gain norm, the pre-tanh mean's spread, the exploration std, and the
     batch spread of the actor's latent beside the critic's, recomputed with NumPy from the same tensors."""

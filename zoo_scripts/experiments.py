@@ -77,42 +77,51 @@ VARIANTS = {
     "dense": {"policy": {"dynamics": "dense"}},
     "contrastive": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0}},
 }
-#: Runs made before the actor had its own head (``actor_features="shared"``, the default until then):
+#: Runs made before the auxiliary losses had their own Adam (``encoder_updates="joint"``, the default until then):
 #: kept under their own names so that every published number keeps the configuration that made it.
-SHARED_LATENT_VARIANTS = {
-    "robokoop-shared": {"policy": {"actor_features": "shared"}},
-    "dense-shared": {"policy": {"dynamics": "dense", "actor_features": "shared"}},
-    "contrastive-shared": {"policy": {"controller": "mlp", "actor_features": "shared"}, "callback": {"prediction_coef": 0.0}},
+JOINT_ENCODER_VARIANTS = {
+    "robokoop-joint": {"policy": {"encoder_updates": "joint"}},
+    "contrastive-joint": {"policy": {"controller": "mlp", "encoder_updates": "joint"}, "callback": {"prediction_coef": 0.0}},
 }
-#: Ablations of the state ladder, each one change from the default (``hyper``: algorithm arguments).
+#: Runs made before the actor had its own head (``actor_features="shared"``, the default until then), joint updates too.
+SHARED_LATENT_VARIANTS = {
+    "robokoop-shared": {"policy": {"actor_features": "shared", "encoder_updates": "joint"}},
+    "dense-shared": {"policy": {"dynamics": "dense", "actor_features": "shared", "encoder_updates": "joint"}},
+    "contrastive-shared": {"policy": {"controller": "mlp", "actor_features": "shared", "encoder_updates": "joint"},
+                           "callback": {"prediction_coef": 0.0}},
+}
+#: Ablations of the state ladder (``hyper``: algorithm arguments). Each was one change from the default of its time;
+#: those run before ``encoder_updates="per_loss"`` became the default pin ``"joint"``, as they were run.
 LADDER_VARIANTS = {
     "robokoop": {},
-    "shared-latent": {"policy": {"actor_features": "shared"}},
-    "own-head": {"policy": {"actor_features": "own_head"}},
-    "per-step-control": {"policy": {"actor_features": "shared", "control": "per_step"}},
-    "mlp-actor": {"policy": {"actor_features": "shared", "controller": "mlp"}},
+    "shared-latent": {"policy": {"actor_features": "shared", "encoder_updates": "joint"}},
+    "own-head": {"policy": {"actor_features": "own_head", "encoder_updates": "joint"}},
+    "per-step-control": {"policy": {"actor_features": "shared", "control": "per_step", "encoder_updates": "joint"}},
+    "mlp-actor": {"policy": {"actor_features": "shared", "controller": "mlp", "encoder_updates": "joint"}},
     "bf16": {"hyper": {"bf16": True}},
 }
 #: Ablations run on both the state ladder and pixels (``sample-efficiency --variants n-step-3``).
 SHARED_ABLATIONS = {
-    "n-step-3": {"hyper": {"n_step": 3}},
-    "latent-head": {"policy": {"actor_features": "latent_head"}},
-    "fp32-q-heads": {"hyper": {"fp32_q_heads": True}},
-    "q-init-10": {"policy": {"q_init": 10.0}},
-    "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},
+    "n-step-3": {"hyper": {"n_step": 3}, "policy": {"encoder_updates": "joint"}},
+    "latent-head": {"policy": {"actor_features": "latent_head", "encoder_updates": "joint"}},
+    "fp32-q-heads": {"hyper": {"fp32_q_heads": True}, "policy": {"encoder_updates": "joint"}},
+    "q-init-10": {"policy": {"q_init": 10.0, "encoder_updates": "joint"}},
+    "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},  # the default since; its runs stand for robokoop's
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
             "state": ("robokoop_state.yml", "sac_state.yml")}
 #: The sample-efficiency comparison: the RoboKoop variants above and SB3 SAC.
-COMPARED = [*VARIANTS, "sac", *SHARED_LATENT_VARIANTS, *SHARED_ABLATIONS]
+COMPARED = [*VARIANTS, "sac", *JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *SHARED_ABLATIONS]
 #: The initialisation ablation, run with the shared-latent actor (see SHARED_LATENT_VARIANTS).
-INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega, "actor_features": "shared"}}
+INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega, "actor_features": "shared",
+                                                  "encoder_updates": "joint"}}
                  for mu in ("constant", "learnable") for omega in ("increasing", "random")}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
-            ("ladder", "robokoop"): ("ladder", "own-head")}
+            ("ladder", "robokoop"): ("ladder", "per-loss-encoder"),
+            ("sample_efficiency", "robokoop"): ("sample_efficiency", "per-loss-encoder")}
 
 
 def env_id(task: str, profile: str = "cpu") -> str:
@@ -137,7 +146,8 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         entry = sac
     else:
         algo = "robokoop"
-        spec = {**VARIANTS, **SHARED_LATENT_VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS, **SHARED_ABLATIONS}[variant]
+        spec = {**VARIANTS, **JOINT_ENCODER_VARIANTS, **SHARED_LATENT_VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS,
+                **SHARED_ABLATIONS}[variant]
         entry.update(spec.get("hyper", {}))
         if spec.get("policy"):
             extra = ", ".join(f"{k}={v!r}" for k, v in spec["policy"].items())
@@ -179,7 +189,11 @@ def evaluations(experiment: str, variant: str, seed: int) -> dict[str, np.ndarra
 
 def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, profile: str, eval_every_env_steps: int,
           eval_episodes: int, threads: int = -1) -> None:
-    """Train one run through the zoo unless it already finished."""
+    """Train one run through the zoo unless it already finished; an arm that another run stands for (``SAME_RUN``)
+    trains (or resumes) that run."""
+    if (experiment, variant) in SAME_RUN:
+        print(f"[same run] {experiment}/{variant} is {'/'.join(SAME_RUN[experiment, variant])}")
+        return train(*SAME_RUN[experiment, variant], task, seed, env_steps, profile, eval_every_env_steps, eval_episodes, threads)
     repeat = ACTION_REPEAT[task]
     agent_steps = env_steps // repeat
     done = evaluations(experiment, variant, seed)

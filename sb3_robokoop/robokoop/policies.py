@@ -16,11 +16,11 @@ Modules, and which losses train them (CURL's routing, not SB3's shared-extractor
 - ``critic`` twin Q networks on ``(z, u)``: the critic loss; ``critic_target``: EMA (``tau``).
 - ``contrastive`` (the bilinear W): the contrastive loss.
 
-How the encoder's losses are stepped (``encoder_updates``): ``"joint"`` sums the critic, contrastive
-and prediction losses and takes one Adam step (``critic.optimizer``, which then holds W too);
-``"per_loss"`` gives the auxiliary losses their own Adam over the encoder and W
-(``auxiliary_optimizer``), as CURL's code does, so Adam scales the contrastive gradient on its own
-instead of letting the critic's, several times larger, set the step.
+How the encoder's losses are stepped (``encoder_updates``): ``"per_loss"`` (default) gives the
+auxiliary losses their own Adam over the encoder and W (``auxiliary_optimizer``), as CURL's code
+does, so Adam scales the contrastive gradient on its own instead of letting the critic's, several
+times larger, set the step; ``"joint"`` sums the critic, contrastive and prediction losses and
+takes one Adam step (``critic.optimizer``, which then holds W too; the behaviour before).
 """
 
 from __future__ import annotations
@@ -240,9 +240,11 @@ class RoboKoopPolicy(SACPolicy):
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
-    :param encoder_updates: ``"joint"`` (default): one Adam step on the sum of the critic and
-        auxiliary losses; ``"per_loss"``: the auxiliary losses step the encoder and W with their
-        own Adam (CURL's encoder and CPC optimisers), the critic loss through the critic's.
+    :param encoder_updates: ``"per_loss"`` (default): the auxiliary losses step the encoder and W
+        with their own Adam (CURL's encoder and CPC optimisers), the critic loss through the
+        critic's; ``"joint"``: one Adam step on the sum of the critic and auxiliary losses. On
+        pixels the joint step let the critic's gradient collapse the latent in the first few
+        hundred updates (README, "Choices the paper leaves open").
     :param augmentation_noise: multiplicative noise scale for state observations (MlpPolicy).
     """
 
@@ -277,7 +279,7 @@ class RoboKoopPolicy(SACPolicy):
         actor_features: str = "own_head",
         koopman_lr: float = 1e-3,
         encoder_lr: float | None = None,
-        encoder_updates: str = "joint",
+        encoder_updates: str = "per_loss",
         augmentation_noise: float = 0.01,
     ) -> None:
         if use_sde:

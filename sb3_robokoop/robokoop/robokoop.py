@@ -275,17 +275,24 @@ class RoboKoop(SAC):
             print(f"RoboKoop: LQR goal from the {self.goal_source}")
 
     def set_parameters(self, load_path_or_dict, exact_match: bool = True, device: th.device | str = "auto") -> None:
-        """SB3's ``set_parameters`` (which ``load`` calls); parameters saved before the actor had its own head
-        (``actor_features="own_head"``, the default since then) have no head weights, and their policy kwargs no
-        ``actor_features``: the policy is rebuilt first with ``actor_features="shared"``, the default they were
-        trained with, so such a zip loads as it was saved."""
+        """SB3's ``set_parameters`` (which ``load`` calls), for zips saved under older defaults too: one saved
+        before the actor had its own head has no head weights (and no ``actor_features`` in its policy kwargs), one
+        saved before the auxiliary losses had their own Adam has no ``auxiliary_optimizer`` state (and no
+        ``encoder_updates``). The policy is rebuilt first with the defaults they were trained with
+        (``actor_features="shared"``, ``encoder_updates="joint"``), so such a zip loads, and trains on, as saved."""
         params = load_path_or_dict
         if not isinstance(params, dict):
             _, params, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
         policy_kwargs = self.policy_kwargs or {}
+        legacy = {}
         if (self.policy.actor.koopman_head is not None and "actor_features" not in policy_kwargs
                 and not any(".koopman_head." in key for key in params.get("policy", {}))):
-            self.policy_kwargs = {**policy_kwargs, "actor_features": "shared"}
+            legacy["actor_features"] = "shared"
+        if (self.policy.auxiliary_optimizer is not None and "encoder_updates" not in policy_kwargs
+                and "policy.auxiliary_optimizer" not in params):
+            legacy["encoder_updates"] = "joint"
+        if legacy:
+            self.policy_kwargs = {**policy_kwargs, **legacy}
             self._setup_model()
         super().set_parameters(params, exact_match=exact_match, device=device)
 

@@ -4,6 +4,9 @@ RoboKoop/cartpole-swingup-v0:
   batch_size: 64
   bf16: auto
   buffer_size: 100000
+  callback:
+  - sb3_robokoop.callbacks.AuxiliaryLossCallback:
+      prediction_coef: 0.0
   encoder_tau: 0.05
   ent_coef: auto_0.1
   env_kwargs:
@@ -19,5 +22,5 @@ RoboKoop/cartpole-swingup-v0:
   policy: CnnPolicy
   policy_kwargs: dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=256,
     crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True),
-    lqr_horizon=5)
+    lqr_horizon=5, controller='mlp', encoder_updates='joint')
   tau: 0.01
