@@ -20,7 +20,8 @@ LEARNING_STEPS = 6000
 #: The state check: 2500 agent steps = 20k environment steps of cartpole-swingup (action repeat 8).
 STATE_STEPS = 2500
 #: Its bar. No skill scores 121 (uniform actions, measured below; the zero action 0) and the old shared-latent
-#: LQR actor 190.5 here (207 / 188 on the ladder's seeds 0 / 1); SB3 SAC 245 / 197 / 286 at 20k; this check 562.9.
+#: LQR actor 190.5 here (207 / 188 on the ladder's seeds 0 / 1); SB3 SAC 245 / 197 / 286 at 20k; this check 594.3
+#: (562.9 with joint encoder updates, the default before).
 STATE_BAR = 400.0
 
 
