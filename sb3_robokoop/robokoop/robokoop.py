@@ -301,7 +301,7 @@ class RoboKoop(SAC):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
-        extra = ["policy.koopman_optimizer"] + (["policy.auxiliary_optimizer"] if self.policy.auxiliary_optimizer else [])
+        extra = ["policy.koopman_optimizer"] + (["policy.auxiliary_optimizer"] if self.policy.auxiliary_optimizer is not None else [])
         return [*state_dicts, *extra], tensors
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4, tb_log_name: str = "RoboKoop",
@@ -455,7 +455,9 @@ class RoboKoop(SAC):
         self.policy.koopman_optimizer.zero_grad()
         auxiliary_optimizer = self.policy.auxiliary_optimizer
         if auxiliary_optimizer is not None and len(losses) > 1:
-            self._step_per_loss(critic_loss, total - critic_loss, auxiliary_optimizer)
+            # summed on their own: ``total - critic_loss`` would send a zero gradient back through the critic again
+            auxiliary_loss = sum(value for name, value in losses.items() if name != "train/critic_loss")
+            self._step_per_loss(critic_loss, auxiliary_loss, auxiliary_optimizer)
         else:
             total.backward()
             critic.optimizer.step()
