@@ -135,6 +135,20 @@ def test_fast_render_changes_little():
     assert ssim(a, b) > 0.7
 
 
+def test_shadow_size_sets_mujocos_shadow_map_and_changes_only_shadow_edges():
+    standard = DMCPixels("cartpole", "swingup", height=72, width=72)
+    smaller = DMCPixels("cartpole", "swingup", height=72, width=72, shadow_size=1024)
+    frames = {env: [env.reset(seed=0)[0]] for env in (standard, smaller)}
+    actions = np.random.default_rng(0).uniform(-1, 1, (20, 1)).astype(np.float32)
+    for env, out in frames.items():
+        out += [env.step(a)[0] for a in actions]
+    assert smaller.physics.contexts.mujoco.ptr.shadowSize == 1024  # MuJoCo's own rendering context
+    assert standard.physics.contexts.mujoco.ptr.shadowSize == 2048
+    a, b = np.array(frames[standard]), np.array(frames[smaller])
+    assert np.mean(a != b) < 0.005
+    assert min(ssim(x, y) for x, y in zip(a, b)) > 0.99
+
+
 @pytest.mark.parametrize("env_fn", [lambda: DMCPixels("cartpole", "swingup", **SMALL), lambda: LinearPointMass()])
 def test_sb3_check_env(env_fn):
     check_env(env_fn(), warn=True)
@@ -226,6 +240,7 @@ def test_external_force_replaces_actions_with_probability_p():
         (lambda: DMCPixels(width=-3), "width"),
         (lambda: DMCPixels(action_repeat=0), "action_repeat"),
         (lambda: DMCPixels(camera_id=7), "camera_id"),
+        (lambda: DMCPixels(shadow_size=0), "shadow_size"),
         (lambda: GaussianPixelNoise(LinearPointMass(), std=2.0), "std"),
         (lambda: Rain(LinearPointMass(), density=0.9), "density"),
         (lambda: Rain(LinearPointMass(), density="storm"), "density"),

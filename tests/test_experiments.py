@@ -23,7 +23,8 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
     base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_cpu.yml").read_text())["RoboKoop/cartpole-swingup-v0"]
     assert entry["batch_size"] == base["batch_size"] and entry["n_timesteps"] == base["n_timesteps"]
     if variant == "sac":
-        assert algo == "sac" and entry["env_kwargs"] == {"height": 64, "width": 64}  # SAC sees the crop-sized frames
+        # SAC sees crop-sized frames, rendered like RoboKoop's
+        assert algo == "sac" and entry["env_kwargs"] == {**base["env_kwargs"], "height": 64, "width": 64}
         return
     assert algo == "robokoop" and entry["env_kwargs"] == base["env_kwargs"]
     policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the zoo evaluates this string the same way

@@ -584,3 +584,49 @@ def test_encoder_updates_one_adam_step_or_one_per_loss(encoder_updates):
 def test_encoder_updates_is_checked():
     with pytest.raises(ValueError, match="encoder_updates must be one of"):
         small_model(policy_kwargs={**SMALL_POLICY, "encoder_updates": "curl"})
+
+
+def test_soft_update_matches_sb3_polyak_update():
+    from stable_baselines3.common.utils import polyak_update
+
+    from sb3_robokoop.robokoop.robokoop import soft_update
+
+    th.manual_seed(0)
+    source, reference = th.nn.Linear(20, 7), th.nn.Linear(20, 7)
+    ours = th.nn.Linear(20, 7)
+    ours.load_state_dict(reference.state_dict())
+    for _ in range(3):
+        polyak_update(source.parameters(), reference.parameters(), 0.05)
+        soft_update(source.parameters(), ours.parameters(), 0.05)
+    for mine, theirs in zip(ours.parameters(), reference.parameters()):
+        th.testing.assert_close(mine, theirs, rtol=1e-6, atol=1e-7)
+    assert not th.equal(ours.weight, source.weight)  # moved 14% of the way, not copied
+    with pytest.raises(ValueError):  # a target list that does not pair with the parameters
+        soft_update(source.parameters(), list(ours.parameters())[:1], 0.05)
+
+
+def test_actor_step_takes_the_full_backwards_actor_gradients_and_leaves_the_critic_alone(monkeypatch):
+    """The actor loss goes back only to the actor's parameters: the same gradients as a full backward pass
+    (the reference, with ``inputs`` dropped), and none at all for the Q networks."""
+    grads, backward = {}, th.Tensor.backward
+    for name in ("actor parameters only", "full backward"):
+        clone = small_model()  # the same seed: the same model and replay buffer (tests/test_reliability.py)
+        clone.learn(60)
+        th.manual_seed(2)
+        encodings = clone._encode(clone.replay_buffer.sample_sequences(16, clone.koopman_horizon))
+        for p in clone.policy.critic.parameters():
+            p.grad = None
+        if name == "full backward":
+            monkeypatch.setattr(th.Tensor, "backward", lambda self, *args, inputs=None, **kw: backward(self, *args, **kw))
+        th.manual_seed(3)
+        clone._actor_and_entropy_update(encodings, clone.policy.actor.goal())
+        actor_params = [p for group in clone.policy.actor.optimizer.param_groups for p in group["params"]]
+        grads[name] = ([None if p.grad is None else p.grad.clone() for p in actor_params],
+                       [p.grad for p in clone.policy.critic.q_parameters()])
+    ours, full = grads["actor parameters only"], grads["full backward"]
+    assert all(g is None for g in ours[1])
+    assert all(g is not None for g in full[1])  # the reference did compute the Q networks' gradients
+    assert sum(g is not None for g in ours[0]) == sum(g is not None for g in full[0]) > 0
+    for mine, reference in zip(ours[0], full[0]):
+        if reference is not None:
+            th.testing.assert_close(mine, reference)

@@ -2,6 +2,7 @@
 
     python zoo_scripts/benchmark_compute.py [--repeats 15] [--quick]
     python zoo_scripts/benchmark_compute.py --precision [--repeats 7]   # only 5., for this CPU's table
+    python zoo_scripts/benchmark_compute.py --step-parts [--repeats 15]  # only 6.
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
@@ -11,10 +12,15 @@
 3. replay memory per transition and sampling time against SB3's ReplayBuffer;
 4. environment throughput of DMCPixels against raw dm-control physics + render;
 5. the CPU profile's step in fp32 and bf16, with and without channels_last, side by side,
-   with the CPU's model name and whether it computes bf16 natively: which is fastest here.
+   with the CPU's model name and whether it computes bf16 natively: which is fastest here;
+6. the parts of an agent step that a cheaper form replaced, each against the form it replaced,
+   interleaved: the target networks' EMA (SB3's ``polyak_update`` vs ``soft_update``), the
+   actor's backward pass (every leaf vs the actor's parameters only), and a 72 px frame
+   (dm-control's 2048 px shadow map vs ``shadow_size=1024``).
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
-``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on.
+``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
+``--step-parts`` writes benchmarks/step_parts.json.
 No number is asserted anywhere: this script prints what it measures.
 """
 
@@ -42,6 +48,7 @@ from sb3_robokoop.buffers import SequenceReplayBuffer
 from sb3_robokoop.envs import DMCPixels
 from sb3_robokoop.koopman import DenseKoopman, SpectralKoopman
 from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
+from sb3_robokoop.robokoop.robokoop import soft_update
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
 CONFIGS = {
@@ -120,8 +127,65 @@ def curl_style_step(model: RoboKoop, batch_size: int) -> None:
     critic.optimizer.zero_grad()
     contrastive.backward()
     critic.optimizer.step()
-    polyak_update(critic.q_parameters(), policy.critic_target.q_parameters(), model.tau)
-    polyak_update(policy.encoder.parameters(), policy.key_encoder.parameters(), model.encoder_tau)
+    soft_update(critic.q_parameters(), policy.critic_target.q_parameters(), model.tau)
+    soft_update(policy.encoder.parameters(), policy.key_encoder.parameters(), model.encoder_tau)
+
+
+def _interleaved_medians(candidates: dict, repeats: int) -> dict[str, float]:
+    """Median seconds of each callable, run in turn ``repeats`` times (after one warm-up round each); a callable
+    that returns a float has timed itself (its set-up left out)."""
+    times: dict[str, list[float]] = {name: [] for name in candidates}
+    for round_ in range(repeats + 1):
+        for name, fn in candidates.items():
+            start = time.perf_counter()
+            timed = fn()
+            if round_:
+                times[name].append(timed if isinstance(timed, float) else time.perf_counter() - start)
+    return {name: float(np.median(values)) for name, values in times.items()}
+
+
+def bench_step_parts(repeats: int) -> dict:
+    """Each replaced part of the CPU profile's agent step against the form it replaced (medians, interleaved)."""
+    th.manual_seed(0)
+    model = robokoop_model(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"])
+    policy = model.policy
+    pairs = [(policy.critic.q_parameters(), policy.critic_target.q_parameters(), model.tau),
+             (list(policy.encoder.parameters()), list(policy.key_encoder.parameters()), model.encoder_tau)]
+    ema = _interleaved_medians({
+        "SB3 polyak_update": lambda: [polyak_update(*pair) for pair in pairs],
+        "soft_update (lerp_)": lambda: [soft_update(*pair) for pair in pairs],
+    }, repeats)
+
+    batch = model.replay_buffer.sample_sequences(64, model.koopman_horizon)
+    backward = th.Tensor.backward
+
+    def actor_update(full: bool) -> float:
+        encodings, goal = model._encode(batch), policy.actor.goal()  # set-up, not timed
+        if full:  # the reference: a backward pass to every leaf, the Q networks' weights included
+            th.Tensor.backward = lambda self, *args, inputs=None, **kw: backward(self, *args, **kw)
+        try:
+            start = time.perf_counter()
+            model._actor_and_entropy_update(encodings, goal)
+            return time.perf_counter() - start
+        finally:
+            th.Tensor.backward = backward
+
+    actor = _interleaved_medians({"backward to every leaf": lambda: actor_update(True),
+                                  "backward to the actor's parameters": lambda: actor_update(False)}, repeats)
+
+    envs = {name: DMCPixels("cartpole", "swingup", height=72, width=72, action_repeat=8, shadow_size=size)
+            for name, size in (("shadow map 2048 (dm-control's)", None), ("shadow_size=1024", 1024))}
+    for env in envs.values():
+        env.reset(seed=0)
+    render = _interleaved_medians({name: env._render_frame for name, env in envs.items()}, 10 * repeats)
+
+    result = {"cpu": cpu_model_name(), "native_bf16": cpu_has_native_bf16()[0], "torch_threads": th.get_num_threads(),
+              "date": str(date.today()), "repeats": repeats,
+              "target_ema_s": ema, "actor_update_s": actor, "render_72px_s": render}
+    for name in ("target_ema_s", "actor_update_s", "render_72px_s"):
+        before, after = result[name].values()
+        result[name]["ratio"] = after / before
+    return result
 
 
 def bench_precision(repeats: int) -> dict:
@@ -361,8 +425,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--quick", action="store_true", help="fewer repeats and horizons (a smoke run)")
     parser.add_argument("--precision", action="store_true", help="only the fp32/bf16 x channels_last table of this CPU")
+    parser.add_argument("--step-parts", action="store_true", help="only the replaced parts of a step against their old forms")
     args = parser.parse_args()
     repeats = 3 if args.quick else args.repeats
+    if args.step_parts:
+        result = bench_step_parts(repeats)
+        (OUT / "step_parts.json").write_text(json.dumps(result, indent=1))
+        print(json.dumps(result, indent=1))
+        return
     if args.precision:
         result = bench_precision(repeats)
         folder = OUT / "precision"

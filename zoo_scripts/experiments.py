@@ -142,7 +142,7 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         algo, sac = "sac", _load_entry(ROOT / "sb3_robokoop" / "hyperparams" / sac_file, task, profile)
         if profile != "state":  # the crop-sized frames and RoboKoop's batch; the state baseline keeps SB3's defaults
             crop = 64 if profile == "cpu" else 84
-            sac.update(env_kwargs={"height": crop, "width": crop}, batch_size=entry["batch_size"])
+            sac.update(env_kwargs={**entry.get("env_kwargs", {}), "height": crop, "width": crop}, batch_size=entry["batch_size"])
         entry = sac
     else:
         algo = "robokoop"

@@ -45,6 +45,10 @@ class DMCPixels(gym.Env):
     :param fast_render: turn off shadows and multi-sample anti-aliasing. Several times
         faster on a CPU renderer, at a small change of the image; off by default so the
         frames are dm-control's standard quality.
+    :param shadow_size: side in pixels of the shadow map MuJoCo renders every frame (None: the
+        model's own, 2048 in the suite). The shadow pass at 2048 x 2048 is most of a small
+        frame's cost on a CPU renderer (llvmpipe); at 1024 a 72 px cartpole frame renders
+        1.7x faster with 0.005-0.1% of the pixels changed, all on shadow edges (README).
     :param render_mode: only ``"rgb_array"`` (the observation itself) is supported.
     :param observation: ``"pixels"`` (``uint8`` frames) or ``"state"`` (the flattened
         observation dict; ``render()`` still draws the camera view for videos).
@@ -61,6 +65,7 @@ class DMCPixels(gym.Env):
         camera_id: int = 0,
         action_repeat: int = 1,
         fast_render: bool = False,
+        shadow_size: int | None = None,
         render_mode: str | None = "rgb_array",
         observation: str = "pixels",
     ) -> None:
@@ -88,6 +93,8 @@ class DMCPixels(gym.Env):
         if fast_render:
             dm_env.physics.model.light_castshadow[:] = 0
             dm_env.physics.model.vis.quality.offsamples = 0
+        if shadow_size is not None:  # read when the first frame creates the rendering context
+            dm_env.physics.model.vis.quality.shadowsize = check_int("shadow_size", shadow_size)
         self._env = DmControlCompatibilityV0(
             dm_env, render_mode="rgb_array", render_kwargs={"height": self.height, "width": self.width, "camera_id": self.camera_id}
         )

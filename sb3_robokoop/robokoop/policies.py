@@ -159,8 +159,9 @@ class LQRActor(BasePolicy):
     def _gains_key(self) -> tuple:
         """Identity and in-place version of the dynamics' and costs' tensors (optimiser steps and loads bump them).
 
-        The goal is compared by value instead: the goal encoder moves by ``polyak_update``, which writes
-        through ``.data`` and leaves the parameters' versions as they were.
+        The goal is compared by value instead: the goal encoder is the key encoder, which moves by an EMA
+        (``soft_update``) or by whoever writes it, possibly through ``.data`` (SB3's ``polyak_update``), which
+        leaves the parameters' versions as they were.
         """
         tensors = [*self.dynamics.parameters(), *self.dynamics.buffers(), *self.lqr.parameters()]
         return tuple((id(t), t._version) for t in tensors)

@@ -39,7 +39,6 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac import SAC
 
 from sb3_robokoop.buffers import SequenceReplayBuffer
@@ -51,6 +50,19 @@ from sb3_robokoop.validation import check_int
 
 #: ``goal_source`` of a goal given by ``RoboKoop.set_goal``.
 GOAL_FRAME = "goal frame (set_goal)"
+
+
+def soft_update(params, target_params, tau: float) -> None:
+    """``target <- (1 - tau) target + tau param`` in place, for each pair (SB3's ``polyak_update``).
+
+    One ``lerp_`` pass per tensor instead of SB3's ``mul_`` then ``add``: the targets (the twin Q
+    networks and the key encoder, 8M numbers at the CPU profile) are read and written once per
+    step instead of twice (``benchmark_compute.py --step-parts``). The same update up to
+    rounding (tested against SB3's).
+    """
+    with th.no_grad():
+        for param, target in zip(params, target_params, strict=True):
+            target.lerp_(param, tau)
 
 
 class Encodings(NamedTuple):
@@ -535,7 +547,9 @@ class RoboKoop(SAC):
         self._check_finite("actor_loss", actor_loss)
         logs = self._actor_diagnostics(latents, gains, critic_latents) if self._is_diagnostic_step() else {}
         actor.optimizer.zero_grad()
-        actor_loss.backward()
+        # only the actor's parameters: the Q networks' weight gradients (discarded by the critic's next zero_grad) are
+        # not computed at all
+        actor_loss.backward(inputs=[p for group in actor.optimizer.param_groups for p in group["params"]])
         actor.optimizer.step()
         logs.update({"train/actor_loss": actor_loss.item(), "train/ent_coef": self._entropy_coefficient().item()})
         if self.ent_coef_optimizer is not None:
@@ -554,8 +568,8 @@ class RoboKoop(SAC):
         if self._n_updates % self.actor_update_freq == 0:
             logs.update(self._actor_and_entropy_update(encodings, goal))
         if self._n_updates % self.target_update_interval == 0:
-            polyak_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
-            polyak_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)
+            soft_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
+            soft_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)
         self._n_updates += 1
         return logs
 
