@@ -32,15 +32,37 @@ def eigenvalue_figure(eigenvalues: dict[str, np.ndarray], title: str = ""):
     return fig
 
 
+#: Line styles, each over the ten tab10 colours in turn: 30 curves before a (colour, style) pair repeats.
+LINE_STYLES = ("-", "--", "-.")
+
+
 def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str, ylabel: str, title: str,
                   reference: dict[str, float] | None = None):
-    """Mean and spread (min-max over seeds) of several runs: ``{name: (x (T,), y (seeds, T))}``."""
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name, (x, y) in curves.items():
-        y = np.atleast_2d(y)
-        line = ax.plot(x, y.mean(axis=0), marker="o", ms=3, label=f"{name} ({y.shape[0]} seed{'s' if y.shape[0] > 1 else ''})")
-        if y.shape[0] > 1:
-            ax.fill_between(x, y.min(axis=0), y.max(axis=0), color=line[0].get_color(), alpha=0.2)
+    """Mean and spread (min-max) over seeds of several runs: ``{name: (x (T,), y (seeds, T))}``.
+
+    ``y`` is NaN where a seed has no value (a run still going): the mean and spread at each x
+    are over the seeds that reached it, drawn with hollow markers where that is not every seed,
+    and the label says how many seeds reach the end.
+    """
+    fig, ax = plt.subplots(figsize=(8.5, 4))
+    colours = plt.get_cmap("tab10").colors
+    for index, (name, (x, y)) in enumerate(curves.items()):
+        y = np.atleast_2d(np.asarray(y, dtype=float))
+        reached = (~np.isnan(y)).sum(axis=0)
+        x, y, reached = np.asarray(x)[reached > 0], y[:, reached > 0], reached[reached > 0]
+        seeds = f"{y.shape[0]} seed{'s' if y.shape[0] > 1 else ''}"
+        if reached.min() < y.shape[0]:
+            seeds += f", {reached[-1]} to {x[-1]:g}"
+        mean, style = np.nanmean(y, axis=0), dict(color=colours[index % len(colours)], marker="o", ms=3,
+                                                   ls=LINE_STYLES[index // len(colours) % len(LINE_STYLES)])
+        line = ax.plot(x, mean, label=f"{name} ({seeds})", **style)
+        partial = reached < y.shape[0]
+        if partial.any():
+            ax.plot(x[partial], mean[partial], markerfacecolor="white", **{**style, "ls": "none"})
+        spread = reached > 1
+        if spread.any():
+            ax.fill_between(x[spread], np.nanmin(y[:, spread], axis=0), np.nanmax(y[:, spread], axis=0),
+                            color=line[0].get_color(), alpha=0.2)
     names_at: dict[float, list[str]] = {}
     for name, value in (reference or {}).items():
         names_at.setdefault(value, []).append(name)
@@ -50,7 +72,7 @@ def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str,
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: a dozen curves hide under it
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig

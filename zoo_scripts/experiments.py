@@ -320,10 +320,11 @@ def plot_curves(results: dict, reference: dict[str, float], path: Path, title: s
     from sb3_robokoop.plots import curves_figure
 
     curves = {}
-    for variant, row in results.items():
-        length = min(len(c["mean_return"]) for c in row["curves"])
-        x = np.array(row["curves"][0]["env_steps"][:length])
-        y = np.array([c["mean_return"][:length] for c in row["curves"]])
+    for variant, row in results.items():  # seeds still training end early: NaN past their last evaluation
+        x = np.array(sorted(set().union(*(c["env_steps"] for c in row["curves"]))))
+        y = np.full((len(row["curves"]), len(x)), np.nan)
+        for seed_row, c in zip(y, row["curves"]):
+            seed_row[np.searchsorted(x, c["env_steps"])] = c["mean_return"]
         curves[variant] = (x, y)
     fig = curves_figure(curves, "environment steps", "evaluation return (10 episodes)", title, reference)
     fig.savefig(path, dpi=110)

@@ -1,0 +1,39 @@
+"""Learning-curve figures: every curve tellable apart, seeds still running shown where they are."""
+
+import matplotlib.colors as mcolors
+import numpy as np
+
+from sb3_robokoop.plots import curves_figure
+
+
+def _mean_lines(fig):
+    return [line for line in fig.axes[0].get_lines() if line.get_label() and not line.get_label().startswith("_")]
+
+
+def test_every_curve_gets_its_own_colour_and_style():
+    x = np.arange(5.0)
+    curves = {f"variant {k}": (x, np.full((2, 5), float(k))) for k in range(14)}
+    lines = _mean_lines(curves_figure(curves, "x", "y", "t"))
+    assert len(lines) == 14
+    assert len({(mcolors.to_hex(line.get_color()), line.get_linestyle()) for line in lines}) == 14
+
+
+def test_seeds_still_running_are_averaged_where_they_reached():
+    x = np.array([10.0, 20.0, 30.0, 40.0])
+    y = np.array([[1.0, 2.0, 3.0, 4.0],
+                  [3.0, 4.0, np.nan, np.nan],
+                  [5.0, np.nan, np.nan, np.nan]])
+    fig = curves_figure({"run": (x, y)}, "x", "y", "t", reference={"random": 0.5})
+    (line,) = _mean_lines(fig)
+    np.testing.assert_array_equal(line.get_xdata(), x)  # to the longest seed, not cut at the shortest
+    np.testing.assert_allclose(line.get_ydata(), [(1 + 3 + 5) / 3, (2 + 4) / 2, 3.0, 4.0])
+    assert line.get_label() == "run (3 seeds, 1 to 40)"
+    hollow = [ln for ln in fig.axes[0].get_lines() if ln.get_markerfacecolor() == "white"]
+    assert len(hollow) == 1 and list(hollow[0].get_xdata()) == [20.0, 30.0, 40.0]
+
+
+def test_a_curve_every_seed_finished_has_no_hollow_points():
+    x = np.arange(3.0)
+    fig = curves_figure({"run": (x, np.ones((3, 3)))}, "x", "y", "t")
+    assert _mean_lines(fig)[0].get_label() == "run (3 seeds)"
+    assert not [ln for ln in fig.axes[0].get_lines() if ln.get_markerfacecolor() == "white"]
