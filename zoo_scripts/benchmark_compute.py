@@ -196,14 +196,9 @@ def bench_precision(repeats: int) -> dict:
             th.manual_seed(0)
             cfg = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=bf16, channels_last=channels_last)
             models[f"{'bf16' if bf16 else 'fp32'}, channels_last {'on' if channels_last else 'off'}"] = robokoop_model(cfg)
-    times: dict[str, list[float]] = {name: [] for name in models}
-    for _ in range(repeats + 1):  # interleaved, so load on a shared machine falls on every setting alike
-        for name, model in models.items():
-            start = time.perf_counter()
-            model._gradient_step(64)
-            times[name].append(time.perf_counter() - start)
+    # interleaved, so load on a shared machine falls on every setting alike
+    steps = _interleaved_medians({name: lambda m=model: m._gradient_step(64) for name, model in models.items()}, repeats)
     native, why = cpu_has_native_bf16()
-    steps = {name: float(np.median(values[1:])) for name, values in times.items()}
     return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
             "torch": th.__version__, "date": str(date.today()), "repeats": repeats, "step_s": steps,
             "fastest": min(steps, key=steps.get)}
