@@ -68,6 +68,11 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         """The linear layer before the LayerNorm, where the diagnostics measure each loss's gradient."""
         return self.head[0]
 
+    @property
+    def trunk_output_layer(self) -> nn.Conv2d:
+        """The last convolution: where a loss that reaches the encoder through the actor's head shows."""
+        return [layer for layer in self.convs if isinstance(layer, nn.Conv2d)][-1]
+
     def trunk(self, observations: th.Tensor) -> th.Tensor:
         """The flattened convolution features, before the head (where CURL detaches its actor)."""
         x = center_crop(observations, self.crop_size)
@@ -103,6 +108,11 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
     def output_layer(self) -> nn.Linear:
         """The linear layer before the LayerNorm, where the diagnostics measure each loss's gradient."""
         return self.net[-2]
+
+    @property
+    def trunk_output_layer(self) -> nn.Linear:
+        """The last hidden layer: where a loss that reaches the encoder through the actor's head shows."""
+        return self.net[-4]
 
     def trunk(self, observations: th.Tensor) -> th.Tensor:
         """The hidden ReLU features, before the head."""

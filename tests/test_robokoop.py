@@ -65,12 +65,15 @@ def test_actor_loss_leaves_the_encoder_without_gradient(actor_features, bf16):
         assert all(float(p.grad.abs().max()) > 0 for p in actor.koopman_head.parameters())
 
 
-@pytest.mark.parametrize("actor_features", ["own_head", "latent_head"])
-def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr(actor_features):
+@pytest.mark.parametrize("actor_features,prediction_trains_encoder",
+                         [("own_head", False), ("latent_head", False), ("own_head", True)])
+def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr(actor_features, prediction_trains_encoder):
     """With the actor's own head the critic and auxiliary step leaves the head as it was (the prediction
-    loss trains the dynamics only), and the deterministic action is the LQR control of the head's latent:
-    on the encoder's trunk (own_head) or on its latent (latent_head)."""
-    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
+    loss trains the dynamics, and with ``prediction_trains_encoder`` the encoder, never the head), and the
+    deterministic action is the LQR control of the head's latent: on the encoder's trunk (own_head) or on
+    its latent (latent_head)."""
+    model = small_model(prediction_trains_encoder=prediction_trains_encoder,
+                        policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
     model.learn(60)
     actor = model.policy.actor
     head_before = [p.detach().clone() for p in actor.koopman_head.parameters()]
@@ -88,6 +91,55 @@ def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr(ac
     low, high = model.action_space.low, model.action_space.high
     action = model.predict(obs, deterministic=True)[0]
     np.testing.assert_allclose(action, low + 0.5 * (expected.numpy() + 1.0) * (high - low), rtol=1e-5, atol=1e-5)
+
+
+def _prediction_loss(model, batch, seed):
+    """L_pred of one batch, the random crops drawn from ``seed``."""
+    th.manual_seed(seed)
+    encodings = model._encode(batch)
+    n_pred = encodings.targets.shape[0]
+    return model.aux_callback.losses(model.policy, encodings.latents, encodings.positives, batch.actions[:n_pred],
+                                     encodings.targets, batch.mask[:n_pred],
+                                     prediction_inputs=encodings.prediction_inputs)["prediction_loss"]
+
+
+def _prediction_gradients(actor_features, trains_encoder):
+    """L_pred's autograd gradient at the encoder's last convolution (None without a path), its central finite
+    difference along a random direction, that direction, and the gradient the auxiliary optimiser stepped with."""
+    model = small_model(prediction_trains_encoder=trains_encoder,
+                        policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
+    model.learn(60)
+    model.aux_callback.contrastive_coef = 0.0  # the auxiliary step is then L_pred alone
+    conv = model.policy.encoder.trunk_output_layer.weight
+    batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
+    grad = th.autograd.grad(_prediction_loss(model, batch, seed=5), conv, allow_unused=True)[0]
+    direction = th.randn(conv.shape, generator=th.Generator().manual_seed(1))
+    eps = 1e-2
+    with th.no_grad():
+        conv += eps * direction
+        up = _prediction_loss(model, batch, seed=5).item()
+        conv -= 2 * eps * direction
+        down = _prediction_loss(model, batch, seed=5).item()
+        conv += eps * direction
+    optimizer = model.policy.auxiliary_optimizer
+    stepped = []
+    optimizer.register_step_pre_hook(lambda *_: stepped.append(conv.grad))
+    model._critic_and_auxiliary_update(batch)
+    return grad, (up - down) / (2 * eps), direction, stepped[0]
+
+
+@pytest.mark.parametrize("actor_features", ["own_head", "latent_head"])
+def test_prediction_trains_encoder_sends_the_exact_prediction_gradient_to_the_encoder(actor_features):
+    """With ``prediction_trains_encoder`` L_pred's autograd gradient at the encoder's last convolution matches a
+    central finite difference of L_pred along a random direction, and the per-loss step hands it to the auxiliary
+    optimiser; without it (the default) the encoder gets no L_pred gradient although L_pred depends on it."""
+    grad, finite_difference, direction, stepped = _prediction_gradients(actor_features, trains_encoder=True)
+    assert abs(finite_difference) > 1e-6
+    assert float((grad * direction).sum()) == pytest.approx(finite_difference, rel=2e-2)
+    assert stepped is not None and float(stepped.abs().max()) > 0
+    grad, finite_difference, _, stepped = _prediction_gradients(actor_features, trains_encoder=False)
+    assert abs(finite_difference) > 1e-6  # L_pred depends on the encoder, but its gradient stops at the head
+    assert grad is None and stepped is None
 
 
 def test_critic_target_bootstraps_except_at_terminations():
@@ -425,6 +477,7 @@ def test_foreign_zip_is_refused(tmp_path):
 def test_bad_hyperparameters_name_themselves():
     for kwargs, match in [(dict(koopman_horizon=0), "koopman_horizon"), (dict(encoder_tau=2.0), "encoder_tau"),
                           (dict(koopman_coef=-1.0), "koopman_coef"),
+                          (dict(prediction_trains_encoder="yes"), "prediction_trains_encoder must be True or False"),
                           (dict(policy_kwargs={**SMALL_POLICY, "dynamics": "sparse"}), "dynamics"),
                           (dict(policy_kwargs={**SMALL_POLICY, "lqr_horizon": 0}), "lqr_horizon")]:
         with pytest.raises(ValueError, match=match):

@@ -108,6 +108,7 @@ SHARED_ABLATIONS = {
     "q-init-10": {"policy": {"q_init": 10.0, "encoder_updates": "joint"}},
     "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},  # the default since; its runs stand for robokoop's
     "dt-range-4": {"policy": {"dt_range": 4.0}},
+    "prediction-to-encoder": {"hyper": {"prediction_trains_encoder": True}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
@@ -248,7 +249,8 @@ def random_action_return(task: str, episodes: int) -> dict:
 DIAGNOSTICS = ("diagnostics/gain_norm", "diagnostics/b_norm", "koopman/dt", "diagnostics/mean_spread",
                "diagnostics/exploration_std", "koopman/closed_loop_spectral_radius", "koopman/q_mean", "koopman/r_mean",
                "diagnostics/encoder_grad_critic_loss", "diagnostics/encoder_grad_contrastive_loss",
-               "diagnostics/encoder_grad_prediction_loss", "diagnostics/actor_latent_spread",
+               "diagnostics/encoder_grad_prediction_loss", "diagnostics/trunk_grad_prediction_loss",
+               "diagnostics/actor_latent_spread",
                "diagnostics/critic_latent_spread")
 
 

@@ -130,6 +130,13 @@ class RoboKoop(SAC):
         bf16 keeps 8 significant bits, so a Q value near 100 (cartpole's early returns at action
         repeat 8) is rounded to steps of 0.5, the size of the TD errors and action differences the
         critic has to resolve (issue 12). The Q networks are about a tenth of the step's work.
+    :param prediction_trains_encoder: with an actor head (``actor_features`` ``"own_head"`` or
+        ``"latent_head"``), let L_pred's gradient pass through the head into the encoder, which the
+        auxiliary losses' step then updates: the representation is shaped to be linearly predictable
+        in the LQR's latent (the paper's "next latent prediction loss for regularising the Koopman
+        embedding"; SPR's and KSL's latent prediction on the shared encoder). The head's own weights
+        are left to the actor loss either way. False (default): L_pred trains the dynamics only,
+        To-KPM's routing. With ``actor_features="shared"`` L_pred always trains the encoder.
     :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
     """
 
@@ -165,6 +172,7 @@ class RoboKoop(SAC):
         prediction_batch_fraction: float = 0.25,
         bf16: bool | str = False,
         fp32_q_heads: bool = False,
+        prediction_trains_encoder: bool = False,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -197,6 +205,9 @@ class RoboKoop(SAC):
         if not isinstance(fp32_q_heads, bool):
             raise ValueError(f"fp32_q_heads must be True or False, got {fp32_q_heads!r}")
         self.fp32_q_heads = fp32_q_heads
+        if not isinstance(prediction_trains_encoder, bool):
+            raise ValueError(f"prediction_trains_encoder must be True or False, got {prediction_trains_encoder!r}")
+        self.prediction_trains_encoder = prediction_trains_encoder
         if isinstance(env, str):
             env = gym.make(env)
         if env is not None:
@@ -409,7 +420,11 @@ class RoboKoop(SAC):
             query_trunk = encoder.trunk(query_input)
             latents = encoder.project(query_trunk)
             if head is not None:
-                actor_latents = head((latents if on_latent else query_trunk).detach()).float()
+                head_input = latents if on_latent else query_trunk
+                actor_latents = head(head_input.detach()).float()
+                # L_pred's start y_t: through the head into the encoder (prediction_trains_encoder), else detached
+                prediction_inputs = (head(head_input[:n_pred]).float() if self.prediction_trains_encoder
+                                     else actor_latents[:n_pred].detach())
             with th.no_grad():
                 key_trunk = key_encoder.trunk(key_input)
                 key_latents = key_encoder.project(key_trunk)
@@ -424,7 +439,7 @@ class RoboKoop(SAC):
         targets = th.cat([next_koopman[:n_pred, None], later], dim=1) if one_step else later
         if head is None:
             return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred])
-        return Encodings(latents, positives, next_latents, targets, actor_latents, next_koopman, actor_latents[:n_pred].detach())
+        return Encodings(latents, positives, next_latents, targets, actor_latents, next_koopman, prediction_inputs)
 
     def _check_finite(self, name: str, value: th.Tensor) -> None:
         if not th.isfinite(value).all():
@@ -487,7 +502,9 @@ class RoboKoop(SAC):
         critic_grads = [p.grad for p in encoder_params]
         for p in encoder_params:
             p.grad = None
-        auxiliary_loss.backward()  # also the dynamics' gradient of the prediction loss (koopman_optimizer)
+        # also the dynamics' gradient of the prediction loss (koopman_optimizer); nothing else (the actor's head)
+        auxiliary_loss.backward(inputs=[p for optimizer in (auxiliary_optimizer, self.policy.koopman_optimizer)
+                                        for group in optimizer.param_groups for p in group["params"]])
         auxiliary_optimizer.step()
         for p, grad in zip(encoder_params, critic_grads):
             p.grad = grad
@@ -508,12 +525,15 @@ class RoboKoop(SAC):
         return self._n_updates % self.diagnostics_interval == 0
 
     def _encoder_gradient_norms(self, losses: dict[str, th.Tensor]) -> dict[str, float]:
-        """Each loss's gradient norm at the encoder's last linear layer: which loss shapes the representation."""
-        weight = self.policy.encoder.output_layer.weight
+        """Each loss's gradient norm at the encoder's last linear layer (``encoder_grad_<loss>``) and at its trunk's
+        last layer (``trunk_grad_<loss>``, which L_pred also reaches through the actor's head with
+        ``prediction_trains_encoder``): which loss shapes the representation."""
+        encoder = self.policy.encoder
         out = {}
-        for name, loss in losses.items():
-            grad = th.autograd.grad(loss, weight, retain_graph=True, allow_unused=True)[0]
-            out[f"diagnostics/encoder_grad_{name.split('/')[-1]}"] = 0.0 if grad is None else grad.norm().item()
+        for prefix, weight in (("encoder_grad", encoder.output_layer.weight), ("trunk_grad", encoder.trunk_output_layer.weight)):
+            for name, loss in losses.items():
+                grad = th.autograd.grad(loss, weight, retain_graph=True, allow_unused=True)[0]
+                out[f"diagnostics/{prefix}_{name.split('/')[-1]}"] = 0.0 if grad is None else grad.norm().item()
         return out
 
     def _actor_diagnostics(self, latents: th.Tensor, gains, critic_latents: th.Tensor) -> dict[str, float]:
