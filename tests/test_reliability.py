@@ -92,6 +92,7 @@ PROFILES = {
                         policy_kwargs={**SMALL_POLICY, "features_extractor_kwargs": {
                             **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True}}),
     "per-loss encoder": dict(policy_kwargs={**SMALL_POLICY, "encoder_updates": "per_loss"}),
+    "prediction to encoder": dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": True}),
 }
 
 
@@ -128,6 +129,7 @@ RESUME_ENVS = {"point mass": dict(env_id="RoboKoop/LinearPointMass-v0"),
 
 @pytest.mark.parametrize("checkpoint_at,profile,task", [(30, "fp32", "point mass"), (130, "fp32", "point mass"),
                                                         (130, "cpu profile", "point mass"), (130, "per-loss encoder", "point mass"),
+                                                        (130, "prediction to encoder", "point mass"),
                                                         (130, "fp32", "cartpole")])
 def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at, profile, task):
     """Checkpoints before learning_starts (random actions) and mid-episode in training; on dm-control too, whose

@@ -72,8 +72,8 @@ def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr(ac
     loss trains the dynamics, and with ``prediction_trains_encoder`` the encoder, never the head), and the
     deterministic action is the LQR control of the head's latent: on the encoder's trunk (own_head) or on
     its latent (latent_head)."""
-    model = small_model(prediction_trains_encoder=prediction_trains_encoder,
-                        policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": actor_features,
+                                       "prediction_trains_encoder": prediction_trains_encoder})
     model.learn(60)
     actor = model.policy.actor
     head_before = [p.detach().clone() for p in actor.koopman_head.parameters()]
@@ -105,41 +105,45 @@ def _prediction_loss(model, batch, seed):
 
 def _prediction_gradients(actor_features, trains_encoder):
     """L_pred's autograd gradient at the encoder's last convolution (None without a path), its central finite
-    difference along a random direction, that direction, and the gradient the auxiliary optimiser stepped with."""
-    model = small_model(prediction_trains_encoder=trains_encoder,
-                        policy_kwargs={**SMALL_POLICY, "actor_features": actor_features})
+    difference along a random direction, that direction, and the convolution's gradient when the prediction loss's
+    optimiser (``koopman_optimizer``) stepped, and whether that optimiser holds the encoder."""
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_features": actor_features,
+                                       "prediction_trains_encoder": trains_encoder})
     model.learn(60)
     model.aux_callback.contrastive_coef = 0.0  # the auxiliary step is then L_pred alone
     conv = model.policy.encoder.trunk_output_layer.weight
     batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
     grad = th.autograd.grad(_prediction_loss(model, batch, seed=5), conv, allow_unused=True)[0]
     direction = th.randn(conv.shape, generator=th.Generator().manual_seed(1))
-    eps = 1e-2
+    eps = 1e-3  # small: ReLU kinks and the LayerNorm bend L_pred within 1e-2
     with th.no_grad():
         conv += eps * direction
         up = _prediction_loss(model, batch, seed=5).item()
         conv -= 2 * eps * direction
         down = _prediction_loss(model, batch, seed=5).item()
         conv += eps * direction
-    optimizer = model.policy.auxiliary_optimizer
+    optimizer = model.policy.koopman_optimizer
     stepped = []
     optimizer.register_step_pre_hook(lambda *_: stepped.append(conv.grad))
     model._critic_and_auxiliary_update(batch)
-    return grad, (up - down) / (2 * eps), direction, stepped[0]
+    held = {id(p) for group in optimizer.param_groups for p in group["params"]}
+    holds_encoder = all(id(p) in held for p in model.policy.encoder.parameters())
+    return grad, (up - down) / (2 * eps), direction, stepped[0], holds_encoder
 
 
 @pytest.mark.parametrize("actor_features", ["own_head", "latent_head"])
 def test_prediction_trains_encoder_sends_the_exact_prediction_gradient_to_the_encoder(actor_features):
     """With ``prediction_trains_encoder`` L_pred's autograd gradient at the encoder's last convolution matches a
-    central finite difference of L_pred along a random direction, and the per-loss step hands it to the auxiliary
-    optimiser; without it (the default) the encoder gets no L_pred gradient although L_pred depends on it."""
-    grad, finite_difference, direction, stepped = _prediction_gradients(actor_features, trains_encoder=True)
+    central finite difference of L_pred along a random direction, and the per-loss step hands it to L_pred's own
+    Adam, which then holds the encoder; without it (the default) the encoder gets no L_pred gradient although
+    L_pred depends on it, and L_pred's Adam holds the dynamics alone."""
+    grad, finite_difference, direction, stepped, holds_encoder = _prediction_gradients(actor_features, trains_encoder=True)
     assert abs(finite_difference) > 1e-6
     assert float((grad * direction).sum()) == pytest.approx(finite_difference, rel=2e-2)
-    assert stepped is not None and float(stepped.abs().max()) > 0
-    grad, finite_difference, _, stepped = _prediction_gradients(actor_features, trains_encoder=False)
+    assert stepped is not None and float(stepped.abs().max()) > 0 and holds_encoder
+    grad, finite_difference, _, stepped, holds_encoder = _prediction_gradients(actor_features, trains_encoder=False)
     assert abs(finite_difference) > 1e-6  # L_pred depends on the encoder, but its gradient stops at the head
-    assert grad is None and stepped is None
+    assert grad is None and stepped is None and not holds_encoder
 
 
 def test_critic_target_bootstraps_except_at_terminations():
@@ -477,7 +481,10 @@ def test_foreign_zip_is_refused(tmp_path):
 def test_bad_hyperparameters_name_themselves():
     for kwargs, match in [(dict(koopman_horizon=0), "koopman_horizon"), (dict(encoder_tau=2.0), "encoder_tau"),
                           (dict(koopman_coef=-1.0), "koopman_coef"),
-                          (dict(prediction_trains_encoder="yes"), "prediction_trains_encoder must be True or False"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": "yes"}),
+                           "prediction_trains_encoder must be True or False"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": True, "actor_features": "shared"}),
+                           "needs an actor head"),
                           (dict(policy_kwargs={**SMALL_POLICY, "dynamics": "sparse"}), "dynamics"),
                           (dict(policy_kwargs={**SMALL_POLICY, "lqr_horizon": 0}), "lqr_horizon")]:
         with pytest.raises(ValueError, match=match):
@@ -632,6 +639,37 @@ def test_encoder_updates_one_adam_step_or_one_per_loss(encoder_updates):
     else:
         assert moved.max().item() == pytest.approx(2.0, abs=0.02) and (moved > 1.5).float().mean().item() > 0.2
         assert model.policy.auxiliary_optimizer is not None
+
+
+@pytest.mark.parametrize("prediction_trains_encoder", [False, True])
+def test_every_per_loss_first_step_is_adams_step_on_the_gradient_its_optimiser_holds(prediction_trains_encoder):
+    """On the first gradient step each optimiser's step moves each of its parameters by lr * g / (|g| + eps) (Adam's
+    first step by hand) for the g its parameter holds at that step, element by element: the gradients handed to the
+    optimisers keep their parameters' memory layout (a gradient laid out as a transposed view had the fused kernel
+    step the Koopman control matrix against its gradient)."""
+    lr = 1e-3
+    model = small_model(learning_starts=40, learning_rate=lr,
+                        policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": prediction_trains_encoder})
+    model.learn(40)
+    checked = []
+    for optimizer in (model.policy.critic.optimizer, model.policy.auxiliary_optimizer, model.policy.koopman_optimizer):
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        lrs = [group["lr"] for group in optimizer.param_groups for _ in group["params"]]
+        seen = {}
+
+        def before(*_, params=params, seen=seen):
+            seen["before"] = [p.detach().clone() for p in params]
+            seen["grads"] = [None if p.grad is None else p.grad.detach().clone() for p in params]
+
+        def after(*_, params=params, lrs=lrs, seen=seen, eps=optimizer.defaults["eps"]):
+            for p, p0, g, step_lr in zip(params, seen["before"], seen["grads"], lrs):
+                expected = p0 if g is None else p0 - step_lr * g / (g.abs() + eps)
+                checked.append(th.allclose(p.detach(), expected, rtol=0, atol=1e-6))
+
+        optimizer.register_step_pre_hook(before)
+        optimizer.register_step_post_hook(after)
+    model.learn(1, reset_num_timesteps=False)  # exactly one gradient step
+    assert model._n_updates == 1 and len(checked) > 10 and all(checked)
 
 
 def test_encoder_updates_is_checked():

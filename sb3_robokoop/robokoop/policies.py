@@ -21,6 +21,9 @@ auxiliary losses their own Adam over the encoder and W (``auxiliary_optimizer``)
 does, so Adam scales the contrastive gradient on its own instead of letting the critic's, several
 times larger, set the step; ``"joint"`` sums the critic, contrastive and prediction losses and
 takes one Adam step (``critic.optimizer``, which then holds W too; the behaviour before).
+With ``prediction_trains_encoder`` the prediction loss also reaches the encoder, through the actor's
+head; per loss, its encoder gradient then gets its own Adam too (an encoder group in
+``koopman_optimizer``).
 """
 
 from __future__ import annotations
@@ -246,6 +249,15 @@ class RoboKoopPolicy(SACPolicy):
         critic's; ``"joint"``: one Adam step on the sum of the critic and auxiliary losses. On
         pixels the joint step let the critic's gradient collapse the latent in the first few
         hundred updates (README, "Choices the paper leaves open").
+    :param prediction_trains_encoder: with an actor head (``actor_features`` ``"own_head"`` or
+        ``"latent_head"``), L_pred's gradient passes through the head into the encoder: the
+        representation is shaped to be linearly predictable in the LQR's latent (the paper's "next
+        latent prediction loss for regularising the Koopman embedding"; SPR's and KSL's latent
+        prediction on the shared encoder). The head's own weights stay the actor loss's. Per loss,
+        that gradient steps the encoder through its own Adam (``koopman_optimizer``'s encoder group,
+        ``encoder_lr``): in the contrastive loss's Adam it was 1-5% of the contrastive gradient at
+        the trunk and moved nothing. False (default): L_pred trains the dynamics only (To-KPM).
+        With ``"shared"`` L_pred always trains the encoder, so the option is refused there.
     :param augmentation_noise: multiplicative noise scale for state observations (MlpPolicy).
     """
 
@@ -281,6 +293,7 @@ class RoboKoopPolicy(SACPolicy):
         koopman_lr: float = 1e-3,
         encoder_lr: float | None = None,
         encoder_updates: str = "per_loss",
+        prediction_trains_encoder: bool = False,
         augmentation_noise: float = 0.01,
     ) -> None:
         if use_sde:
@@ -293,6 +306,11 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"actor_features must be one of {ACTOR_FEATURES}, got {actor_features!r}")
         if encoder_updates not in ENCODER_UPDATES:
             raise ValueError(f"encoder_updates must be one of {ENCODER_UPDATES}, got {encoder_updates!r}")
+        if not isinstance(prediction_trains_encoder, bool):
+            raise ValueError(f"prediction_trains_encoder must be True or False, got {prediction_trains_encoder!r}")
+        if prediction_trains_encoder and actor_features == "shared":
+            raise ValueError("prediction_trains_encoder=True needs an actor head (actor_features 'own_head' or 'latent_head'); "
+                             "with actor_features='shared' the prediction loss always trains the encoder")
         if not share_features_extractor:
             raise ValueError("RoboKoop shares one encoder between actor and critic (share_features_extractor must be True)")
         if isinstance(observation_space, spaces.Box) and features_extractor_class is KoopmanCnnEncoder:
@@ -301,7 +319,8 @@ class RoboKoopPolicy(SACPolicy):
         self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init, dt_range=dt_range,
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
                                     actor_features=actor_features, koopman_lr=koopman_lr, encoder_lr=encoder_lr,
-                                    encoder_updates=encoder_updates, augmentation_noise=augmentation_noise)
+                                    encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
+                                    augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
                          activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
                          features_extractor_kwargs=features_extractor_kwargs, normalize_images=normalize_images,
@@ -357,7 +376,11 @@ class RoboKoopPolicy(SACPolicy):
             lr=lr, **optimizer_kwargs)
         self.auxiliary_optimizer = (self.optimizer_class(encoder_params + contrastive_params, lr=encoder_lr, **optimizer_kwargs)
                                     if per_loss else None)
-        self.koopman_optimizer = self.optimizer_class(self.actor.dynamics.parameters(), lr=opts["koopman_lr"], **optimizer_kwargs)
+        # L_pred's own Adam: the dynamics, and per loss with prediction_trains_encoder the encoder too
+        prediction_groups = [{"params": list(self.actor.dynamics.parameters())}]
+        if per_loss and opts["prediction_trains_encoder"]:
+            prediction_groups.append({"params": encoder_params, "lr": encoder_lr})
+        self.koopman_optimizer = self.optimizer_class(prediction_groups, lr=opts["koopman_lr"], **optimizer_kwargs)
 
     def _make_actor_head(self, actor_features: str) -> nn.Module | None:
         """The actor's own Linear + LayerNorm: on the trunk (``own_head``), on the latent (``latent_head``), or none."""
@@ -372,6 +395,10 @@ class RoboKoopPolicy(SACPolicy):
         data = super()._get_constructor_parameters()
         data.update(self.koopman_options)
         return data
+
+    @property
+    def prediction_trains_encoder(self) -> bool:
+        return self.koopman_options["prediction_trains_encoder"]
 
     @property
     def is_image_policy(self) -> bool:

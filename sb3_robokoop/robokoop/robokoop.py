@@ -130,13 +130,6 @@ class RoboKoop(SAC):
         bf16 keeps 8 significant bits, so a Q value near 100 (cartpole's early returns at action
         repeat 8) is rounded to steps of 0.5, the size of the TD errors and action differences the
         critic has to resolve (issue 12). The Q networks are about a tenth of the step's work.
-    :param prediction_trains_encoder: with an actor head (``actor_features`` ``"own_head"`` or
-        ``"latent_head"``), let L_pred's gradient pass through the head into the encoder, which the
-        auxiliary losses' step then updates: the representation is shaped to be linearly predictable
-        in the LQR's latent (the paper's "next latent prediction loss for regularising the Koopman
-        embedding"; SPR's and KSL's latent prediction on the shared encoder). The head's own weights
-        are left to the actor loss either way. False (default): L_pred trains the dynamics only,
-        To-KPM's routing. With ``actor_features="shared"`` L_pred always trains the encoder.
     :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
     """
 
@@ -172,7 +165,6 @@ class RoboKoop(SAC):
         prediction_batch_fraction: float = 0.25,
         bf16: bool | str = False,
         fp32_q_heads: bool = False,
-        prediction_trains_encoder: bool = False,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -205,9 +197,6 @@ class RoboKoop(SAC):
         if not isinstance(fp32_q_heads, bool):
             raise ValueError(f"fp32_q_heads must be True or False, got {fp32_q_heads!r}")
         self.fp32_q_heads = fp32_q_heads
-        if not isinstance(prediction_trains_encoder, bool):
-            raise ValueError(f"prediction_trains_encoder must be True or False, got {prediction_trains_encoder!r}")
-        self.prediction_trains_encoder = prediction_trains_encoder
         if isinstance(env, str):
             env = gym.make(env)
         if env is not None:
@@ -416,15 +405,22 @@ class RoboKoop(SAC):
         key_input = self.policy.augment(th.cat(key_images), dtype)
         encoder, key_encoder, head = self.policy.encoder, self.policy.key_encoder, self.policy.actor.koopman_head
         on_latent = self.policy.actor.head_input == "latent"
+        to_encoder = head is not None and self.policy.prediction_trains_encoder
         with self._autocast():
-            query_trunk = encoder.trunk(query_input)
+            if to_encoder:  # the predicted samples in a call of their own: L_pred's backward covers only them
+                predicted_trunk = encoder.trunk(query_input[:n_pred])
+                query_trunk = th.cat([predicted_trunk, encoder.trunk(query_input[n_pred:])])
+            else:
+                query_trunk = encoder.trunk(query_input)
             latents = encoder.project(query_trunk)
             if head is not None:
                 head_input = latents if on_latent else query_trunk
                 actor_latents = head(head_input.detach()).float()
                 # L_pred's start y_t: through the head into the encoder (prediction_trains_encoder), else detached
-                prediction_inputs = (head(head_input[:n_pred]).float() if self.prediction_trains_encoder
-                                     else actor_latents[:n_pred].detach())
+                if to_encoder:
+                    prediction_inputs = head(latents[:n_pred] if on_latent else predicted_trunk).float()
+                else:
+                    prediction_inputs = actor_latents[:n_pred].detach()
             with th.no_grad():
                 key_trunk = key_encoder.trunk(key_input)
                 key_latents = key_encoder.project(key_trunk)
@@ -480,35 +476,43 @@ class RoboKoop(SAC):
             logs.update(self._encoder_gradient_norms(losses))
         critic.optimizer.zero_grad()
         self.policy.koopman_optimizer.zero_grad()
-        auxiliary_optimizer = self.policy.auxiliary_optimizer
-        if auxiliary_optimizer is not None and len(losses) > 1:
-            # summed on their own: ``total - critic_loss`` would send a zero gradient back through the critic again
-            auxiliary_loss = sum(value for name, value in losses.items() if name != "train/critic_loss")
-            self._step_per_loss(critic_loss, auxiliary_loss, auxiliary_optimizer)
+        if self.policy.auxiliary_optimizer is not None:
+            self._step_per_loss(losses)
         else:
             total.backward()
             critic.optimizer.step()
-        if "train/prediction_loss" in losses:
-            self.policy.koopman_optimizer.step()
+            if "train/prediction_loss" in losses:
+                self.policy.koopman_optimizer.step()
         return encodings, logs
 
-    def _step_per_loss(self, critic_loss: th.Tensor, auxiliary_loss: th.Tensor, auxiliary_optimizer: th.optim.Optimizer) -> None:
-        """``encoder_updates="per_loss"``: the critic loss's gradient steps the Q networks and the encoder through the
-        critic's Adam, the auxiliary losses' gradient steps the encoder and W through their own (CURL's routing).
-        Both gradients are taken before either step (each step changes the encoder in place)."""
-        encoder_params = list(self.policy.encoder.parameters())
-        auxiliary_optimizer.zero_grad()
-        critic_loss.backward(retain_graph=True)
-        critic_grads = [p.grad for p in encoder_params]
-        for p in encoder_params:
-            p.grad = None
-        # also the dynamics' gradient of the prediction loss (koopman_optimizer); nothing else (the actor's head)
-        auxiliary_loss.backward(inputs=[p for optimizer in (auxiliary_optimizer, self.policy.koopman_optimizer)
-                                        for group in optimizer.param_groups for p in group["params"]])
-        auxiliary_optimizer.step()
-        for p, grad in zip(encoder_params, critic_grads):
-            p.grad = grad
-        self.policy.critic.optimizer.step()
+    def _step_per_loss(self, losses: dict[str, th.Tensor]) -> None:
+        """``encoder_updates="per_loss"``: each loss steps the parameters it trains through its own Adam (CURL's
+        routing): the critic loss the Q networks and the encoder (``critic.optimizer``); the contrastive loss the
+        encoder and W (``auxiliary_optimizer``); the prediction loss the dynamics (``koopman_optimizer``). L_pred's
+        encoder gradient, where it has one, goes with the contrastive loss's, or with ``prediction_trains_encoder``
+        through ``koopman_optimizer``'s encoder group. Every gradient is taken before any step (each step changes
+        the encoder in place) and only for the parameters its optimiser holds (not the actor's head)."""
+        prediction = losses.get("train/prediction_loss")
+        own_adam = self.policy.prediction_trains_encoder
+        auxiliary = [value for name, value in losses.items()
+                     if name != "train/critic_loss" and not (own_adam and name == "train/prediction_loss")]
+        steps = [(sum(auxiliary), self.policy.auxiliary_optimizer)] if auxiliary else []
+        steps.append((losses["train/critic_loss"], self.policy.critic.optimizer))  # after: the order the steps had before
+        if prediction is not None:
+            steps.append((prediction, self.policy.koopman_optimizer))
+        gradients = []
+        for i, (loss, optimizer) in enumerate(steps):
+            params = [p for group in optimizer.param_groups for p in group["params"]]
+            for param in params:
+                param.grad = None
+            # backward, not autograd.grad: accumulation gives each .grad its parameter's memory layout, which the
+            # fused Adam kernel assumes (autograd.grad may return a transposed view: Adam then steps the wrong entries)
+            loss.backward(inputs=params, retain_graph=i < len(steps) - 1)
+            gradients.append((params, [param.grad for param in params]))
+        for (params, grads), (_, optimizer) in zip(gradients, steps, strict=True):
+            for param, grad in zip(params, grads, strict=True):
+                param.grad = grad
+            optimizer.step()
 
     def _critic_target(self, encodings: Encodings, returns: NStepReturns, goal=None) -> th.Tensor:
         """``G_t + gamma^n' (1 - d) (min_i Q_targ,i(z_{t+n'}, u') - alpha log pi(u' | y_{t+n'}))``, u' sampled; no
