@@ -123,11 +123,11 @@ def _prediction_gradients(actor_features, trains_encoder):
         down = _prediction_loss(model, batch, seed=5).item()
         conv += eps * direction
     optimizer = model.policy.koopman_optimizer
-    stepped = []
-    optimizer.register_step_pre_hook(lambda *_: stepped.append(conv.grad))
-    model._critic_and_auxiliary_update(batch)
     held = {id(p) for group in optimizer.param_groups for p in group["params"]}
     holds_encoder = all(id(p) in held for p in model.policy.encoder.parameters())
+    stepped = []
+    optimizer.register_step_pre_hook(lambda *_: stepped.append(conv.grad if holds_encoder else None))
+    model._critic_and_auxiliary_update(batch)
     return grad, (up - down) / (2 * eps), direction, stepped[0], holds_encoder
 
 
