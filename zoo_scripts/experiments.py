@@ -107,7 +107,6 @@ SHARED_ABLATIONS = {
     "fp32-q-heads": {"hyper": {"fp32_q_heads": True}, "policy": {"encoder_updates": "joint"}},
     "q-init-10": {"policy": {"q_init": 10.0, "encoder_updates": "joint"}},
     "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},  # the default since; its runs stand for robokoop's
-    "dt-range-4": {"policy": {"dt_range": 4.0}},
     "prediction-to-encoder": {"policy": {"prediction_trains_encoder": True}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
