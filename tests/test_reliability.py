@@ -93,6 +93,7 @@ PROFILES = {
                             **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True}}),
     "per-loss encoder": dict(policy_kwargs={**SMALL_POLICY, "encoder_updates": "per_loss"}),
     "prediction to encoder": dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": True}),
+    "latent exploration std": dict(policy_kwargs={**SMALL_POLICY, "exploration_std": "latent"}),
 }
 
 

@@ -617,6 +617,40 @@ def test_actor_diagnostics_against_numpy():
     assert out["diagnostics/critic_latent_spread"] == pytest.approx(z.numpy().std(axis=0, ddof=1).mean(), rel=1e-5)
 
 
+def test_latent_exploration_std_starts_constant_then_follows_the_latent_and_gives_the_squashed_gaussian_density():
+    """``exploration_std="latent"``: log sigma = W_s z + b_s starts at ``log_std_init`` for every latent; after training
+    it differs across a batch, the actor loss trains it, and the log-density of sampled actions is the tanh-squashed
+    Gaussian's, recomputed with NumPy from the per-sample mean and std (SB3's 1e-6 in the Jacobian term)."""
+    model = small_model(policy_kwargs={**SMALL_POLICY, "exploration_std": "latent"}, learning_rate=3e-3)
+    actor = model.policy.actor
+    assert actor.log_std is None
+    latents = th.randn(16, 32)
+    with th.no_grad():
+        assert th.equal(actor.log_std_from_features(latents), th.full((16, 2), -1.0))
+    layer_before = [p.detach().clone() for p in actor.log_std_layer.parameters()]
+    model.learn(150)
+    assert not all(th.equal(a, b) for a, b in zip(layer_before, actor.log_std_layer.parameters()))
+    with th.no_grad():
+        log_std = actor.log_std_from_features(latents)
+        assert float(log_std.std(dim=0).min()) > 1e-5  # state-dependent
+        th.manual_seed(1)
+        actions, log_prob = actor.action_log_prob_from_features(latents)
+        mean = actor.mean_from_features(latents).numpy().astype(np.float64)
+    u = actions.numpy().astype(np.float64)
+    sigma = np.exp(log_std.numpy().astype(np.float64))
+    x = np.arctanh(np.clip(u, -1 + 1e-7, 1 - 1e-7))
+    gaussian = -0.5 * ((x - mean) / sigma) ** 2 - np.log(sigma) - 0.5 * np.log(2 * np.pi)
+    expected = (gaussian - np.log(1 - u ** 2 + 1e-6)).sum(axis=1)
+    np.testing.assert_allclose(log_prob.numpy(), expected, rtol=1e-3, atol=1e-3)
+    diagnostics = model._actor_diagnostics(latents, actor.lqr_gains(), latents)
+    assert diagnostics["diagnostics/exploration_std"] == pytest.approx(sigma.mean(), rel=1e-5)
+
+
+def test_exploration_std_is_checked():
+    with pytest.raises(ValueError, match="exploration_std must be one of"):
+        small_model(policy_kwargs={**SMALL_POLICY, "exploration_std": "wide"})
+
+
 @pytest.mark.parametrize("encoder_updates", ["joint", "per_loss"])
 def test_encoder_updates_one_adam_step_or_one_per_loss(encoder_updates):
     """Adam's first step moves each element by lr * g / (|g| + eps), about lr wherever g != 0 (a hand formula).

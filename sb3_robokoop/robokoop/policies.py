@@ -48,6 +48,7 @@ from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 LOG_STD_BOUNDS = (-10.0, 2.0)
 DYNAMICS = ("spectral", "dense")
 CONTROLLERS = ("lqr", "mlp")
+EXPLORATION_STDS = ("constant", "latent")
 ACTOR_FEATURES = ("shared", "own_head", "latent_head")
 ENCODER_UPDATES = ("joint", "per_loss")
 
@@ -75,20 +76,28 @@ class LQRActor(BasePolicy):
     LQR mean by a CURL-style MLP head (the contrastive-only ablation), everything else equal.
     ``koopman_head`` (a module, or None): the actor's own head on the detached encoder
     trunk (``head_input="trunk"``) or on the encoder's detached latent (``"latent"``); its
-    output, not the encoder's, is then the latent z of the LQR.
+    output, not the encoder's, is then the latent z of the LQR. ``exploration_std``: ``"constant"``, one learnable
+    log-std per action dimension; ``"latent"``, ``log sigma(z) = W_s z + b_s``, a linear map of the actor's latent
+    (CURL's and SB3's actors output a state-dependent log-std), zero-initialised to start at ``log_std_init``.
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, features_extractor: BaseFeaturesExtractor,
                  goal_encoder: BaseFeaturesExtractor, dynamics: nn.Module, lqr: LQRCost, log_std_init: float = -1.0,
                  controller: str = "lqr", hidden_dim: int = 1024, normalize_images: bool = True,
-                 koopman_head: nn.Module | None = None, head_input: str = "trunk") -> None:
+                 koopman_head: nn.Module | None = None, head_input: str = "trunk", exploration_std: str = "constant") -> None:
         super().__init__(observation_space, action_space, features_extractor=features_extractor,
                          normalize_images=normalize_images, squash_output=True)
         action_dim = int(np.prod(action_space.shape))
         features_dim = features_extractor.features_dim
         self.goal_encoder, self.dynamics, self.lqr, self.controller = goal_encoder, dynamics, lqr, controller
         self.koopman_head, self.head_input = koopman_head, head_input
-        self.log_std = nn.Parameter(th.full((action_dim,), float(log_std_init)))
+        self.exploration_std = exploration_std
+        if exploration_std == "latent":
+            self.log_std, self.log_std_layer = None, nn.Linear(features_dim, action_dim)
+            nn.init.zeros_(self.log_std_layer.weight)
+            nn.init.constant_(self.log_std_layer.bias, float(log_std_init))
+        else:
+            self.log_std, self.log_std_layer = nn.Parameter(th.full((action_dim,), float(log_std_init))), None
         self.goal_latent = nn.Parameter(th.zeros(features_dim))
         self.register_buffer("goal_observation", th.zeros(observation_space.shape, dtype=th.float32))
         self.register_buffer("has_goal_observation", th.tensor(False))
@@ -99,7 +108,7 @@ class LQRActor(BasePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(log_std_init=self.log_std_init, controller=self.controller)
+        data.update(log_std_init=self.log_std_init, controller=self.controller, exploration_std=self.exploration_std)
         return data
 
     def set_goal_observation(self, observation: np.ndarray) -> None:
@@ -152,7 +161,7 @@ class LQRActor(BasePolicy):
             (versions, cached_goal), gains = self._gains_cache
             if versions == self._gains_key() and th.equal(cached_goal, goal):
                 return gains
-        with th.autocast(device_type=self.log_std.device.type, enabled=False):
+        with th.autocast(device_type=self.goal_latent.device.type, enabled=False):
             a_op, b = self.dynamics.linear_system()
             gains = self.lqr.gains(a_op, b, goal)
         if cacheable:
@@ -176,17 +185,20 @@ class LQRActor(BasePolicy):
         gain, offset = gains if gains is not None else self.lqr_gains()
         return offset - features.float() @ gain.transpose(0, 1)
 
-    def _log_std(self) -> th.Tensor:
-        return self.log_std.clamp(*LOG_STD_BOUNDS)
+    def log_std_from_features(self, features: th.Tensor) -> th.Tensor:
+        """The exploration log-std for latents (B, 2n), clamped to ``LOG_STD_BOUNDS``: (B, m)."""
+        if self.log_std_layer is not None:
+            return self.log_std_layer(features.float()).clamp(*LOG_STD_BOUNDS)
+        return self.log_std.clamp(*LOG_STD_BOUNDS).expand(features.shape[0], -1)
 
     def action_from_features(self, features: th.Tensor, deterministic: bool = False) -> th.Tensor:
         mean = self.mean_from_features(features)
-        return self.action_dist.actions_from_params(mean, self._log_std().expand_as(mean), deterministic=deterministic)
+        return self.action_dist.actions_from_params(mean, self.log_std_from_features(features), deterministic=deterministic)
 
     def action_log_prob_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None
                                       ) -> tuple[th.Tensor, th.Tensor]:
         mean = self.mean_from_features(features, gains)
-        return self.action_dist.log_prob_from_params(mean, self._log_std().expand_as(mean))
+        return self.action_dist.log_prob_from_params(mean, self.log_std_from_features(features))
 
     def _latent(self, obs: PyTorchObs) -> th.Tensor:
         return self.koopman_latent(self.features_extractor, preprocess_obs(obs, self.observation_space, self.normalize_images))
@@ -258,6 +270,9 @@ class RoboKoopPolicy(SACPolicy):
         ``encoder_lr``): in the contrastive loss's Adam it was 1-5% of the contrastive gradient at
         the trunk and moved nothing. False (default): L_pred trains the dynamics only (To-KPM).
         With ``"shared"`` L_pred always trains the encoder, so the option is refused there.
+    :param exploration_std: ``"constant"`` (default): a learnable log-std per action dimension;
+        ``"latent"``: a linear map of the actor's latent (state-dependent, as CURL's and SB3's actors),
+        starting at ``log_std_init`` everywhere.
     :param augmentation_noise: multiplicative noise scale for state observations (MlpPolicy).
     """
 
@@ -294,6 +309,7 @@ class RoboKoopPolicy(SACPolicy):
         encoder_lr: float | None = None,
         encoder_updates: str = "per_loss",
         prediction_trains_encoder: bool = False,
+        exploration_std: str = "constant",
         augmentation_noise: float = 0.01,
     ) -> None:
         if use_sde:
@@ -306,6 +322,8 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"actor_features must be one of {ACTOR_FEATURES}, got {actor_features!r}")
         if encoder_updates not in ENCODER_UPDATES:
             raise ValueError(f"encoder_updates must be one of {ENCODER_UPDATES}, got {encoder_updates!r}")
+        if exploration_std not in EXPLORATION_STDS:
+            raise ValueError(f"exploration_std must be one of {EXPLORATION_STDS}, got {exploration_std!r}")
         if not isinstance(prediction_trains_encoder, bool):
             raise ValueError(f"prediction_trains_encoder must be True or False, got {prediction_trains_encoder!r}")
         if prediction_trains_encoder and actor_features == "shared":
@@ -320,7 +338,7 @@ class RoboKoopPolicy(SACPolicy):
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
                                     actor_features=actor_features, koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
-                                    augmentation_noise=augmentation_noise)
+                                    exploration_std=exploration_std, augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
                          activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
                          features_extractor_kwargs=features_extractor_kwargs, normalize_images=normalize_images,
@@ -350,6 +368,7 @@ class RoboKoopPolicy(SACPolicy):
                               normalize_images=self.normalize_images,
                               koopman_head=self._make_actor_head(opts["actor_features"]),
                               head_input="latent" if opts["actor_features"] == "latent_head" else "trunk",
+                              exploration_std=opts["exploration_std"],
                               ).to(self.device)
         critic_kwargs = dict(self.critic_kwargs, features_dim=features_dim, share_features_extractor=True)
         self.critic = RoboKoopCritic(features_extractor=self.encoder, **critic_kwargs).to(self.device)

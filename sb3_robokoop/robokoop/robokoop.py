@@ -549,7 +549,7 @@ class RoboKoop(SAC):
         with th.no_grad():
             mean = actor.mean_from_features(latents, gains)
             out = {"diagnostics/mean_spread": mean.std(dim=0).mean().item(), "diagnostics/mean_abs": mean.abs().mean().item(),
-                   "diagnostics/exploration_std": actor._log_std().exp().mean().item(),
+                   "diagnostics/exploration_std": actor.log_std_from_features(latents).exp().mean().item(),
                    "diagnostics/actor_latent_spread": latents.std(dim=0).mean().item(),
                    "diagnostics/critic_latent_spread": critic_latents.std(dim=0).mean().item()}
             if gains is not None:
