@@ -474,11 +474,11 @@ class RoboKoop(SAC):
         logs = {k: v.item() for k, v in losses.items()}
         if self._is_diagnostic_step():
             logs.update(self._encoder_gradient_norms(losses))
-        critic.optimizer.zero_grad()
-        self.policy.koopman_optimizer.zero_grad()
         if self.policy.auxiliary_optimizer is not None:
             self._step_per_loss(losses)
         else:
+            critic.optimizer.zero_grad()
+            self.policy.koopman_optimizer.zero_grad()
             total.backward()
             critic.optimizer.step()
             if "train/prediction_loss" in losses:
@@ -533,10 +533,11 @@ class RoboKoop(SAC):
         last layer (``trunk_grad_<loss>``, which L_pred also reaches through the actor's head with
         ``prediction_trains_encoder``): which loss shapes the representation."""
         encoder = self.policy.encoder
+        weights = {"encoder_grad": encoder.output_layer.weight, "trunk_grad": encoder.trunk_output_layer.weight}
         out = {}
-        for prefix, weight in (("encoder_grad", encoder.output_layer.weight), ("trunk_grad", encoder.trunk_output_layer.weight)):
-            for name, loss in losses.items():
-                grad = th.autograd.grad(loss, weight, retain_graph=True, allow_unused=True)[0]
+        for name, loss in losses.items():  # one backward pass per loss reaches both layers
+            grads = th.autograd.grad(loss, list(weights.values()), retain_graph=True, allow_unused=True)
+            for prefix, grad in zip(weights, grads, strict=True):
                 out[f"diagnostics/{prefix}_{name.split('/')[-1]}"] = 0.0 if grad is None else grad.norm().item()
         return out
 
