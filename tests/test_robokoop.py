@@ -651,6 +651,54 @@ def test_exploration_std_is_checked():
         small_model(policy_kwargs={**SMALL_POLICY, "exploration_std": "wide"})
 
 
+def _is_orthogonal(matrix, gain=1.0):
+    """Rows (or columns, whichever are fewer) of ``matrix / gain`` orthonormal, checked with NumPy."""
+    m = matrix.detach().numpy().astype(np.float64) / gain
+    gram = m @ m.T if m.shape[0] <= m.shape[1] else m.T @ m
+    return np.allclose(gram, np.eye(len(gram)), atol=1e-5)
+
+
+@pytest.mark.parametrize("controller", ["lqr", "mlp"])
+def test_orthogonal_weight_init_gives_orthogonal_linears_and_delta_orthogonal_convolutions(controller):
+    """``weight_init="orthogonal"``: every Linear of the encoder, the actor's head (or MLP) and the Q networks has an
+    orthogonal weight and a zero bias; every convolution is zero but for its centre tap, sqrt(2) times an orthogonal
+    matrix; the key encoder and the target Q networks start as copies; the zero-initialised and the Koopman
+    parameters keep their own starts. The default leaves PyTorch's initialisation (not orthogonal, non-zero biases)."""
+    policy_kwargs = {**SMALL_POLICY, "controller": controller, "exploration_std": "latent"}
+    policy = small_model(policy_kwargs={**policy_kwargs, "weight_init": "orthogonal"}).policy
+    actor = policy.actor
+    head = actor.mlp_head if controller == "mlp" else actor.koopman_head
+    linears = [m for module in (policy.encoder, head, *policy.critic.q_networks) for m in module.modules()
+               if isinstance(m, th.nn.Linear)]
+    assert len(linears) == 1 + (3 if controller == "mlp" else 1) + 2 * 3
+    for layer in linears:
+        assert _is_orthogonal(layer.weight) and not layer.bias.any()
+    convolutions = [m for m in policy.encoder.modules() if isinstance(m, th.nn.Conv2d)]
+    assert len(convolutions) == 4
+    for conv in convolutions:
+        weight = conv.weight.detach()
+        centre = weight[:, :, 1, 1]
+        assert _is_orthogonal(centre, gain=np.sqrt(2.0)) and not conv.bias.any()
+        assert float((weight.abs().sum(dim=(0, 1)) > 0).sum()) == 1  # only the centre tap is non-zero
+    for key, value in policy.key_encoder.state_dict().items():
+        assert th.equal(value, policy.encoder.state_dict()[key])
+    for target, online in zip(policy.critic_target.q_networks, policy.critic.q_networks):
+        assert all(th.equal(a, b) for a, b in zip(target.state_dict().values(), online.state_dict().values()))
+    assert not actor.log_std_layer.weight.any() and th.equal(actor.log_std_layer.bias, th.full((2,), -1.0))
+
+    default = small_model(policy_kwargs=policy_kwargs).policy
+    assert not _is_orthogonal(default.encoder.output_layer.weight) and default.encoder.output_layer.bias.any()
+    assert not _is_orthogonal(default.encoder.trunk_output_layer.weight[:, :, 1, 1], gain=np.sqrt(2.0))
+
+
+def test_orthogonal_weight_init_trains_and_weight_init_is_checked():
+    model = small_model(policy_kwargs={**SMALL_POLICY, "weight_init": "orthogonal"})
+    model.learn(80)
+    assert all(th.isfinite(p).all() for p in model.policy.parameters())
+    with pytest.raises(ValueError, match="weight_init must be one of"):
+        small_model(policy_kwargs={**SMALL_POLICY, "weight_init": "xavier"})
+
+
 @pytest.mark.parametrize("encoder_updates", ["joint", "per_loss"])
 def test_encoder_updates_one_adam_step_or_one_per_loss(encoder_updates):
     """Adam's first step moves each element by lr * g / (|g| + eps), about lr wherever g != 0 (a hand formula).

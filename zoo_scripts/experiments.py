@@ -109,6 +109,7 @@ SHARED_ABLATIONS = {
     "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},  # the default since; its runs stand for robokoop's
     "prediction-to-encoder": {"policy": {"prediction_trains_encoder": True}},
     "latent-std": {"policy": {"exploration_std": "latent"}},
+    "orthogonal-init": {"policy": {"weight_init": "orthogonal"}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

@@ -43,6 +43,7 @@ from torch import nn
 
 from sb3_robokoop.augment import multiplicative_noise, random_crop
 from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlpEncoder
+from sb3_robokoop.initialisation import WEIGHT_INITS, orthogonal_init_
 from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 
 LOG_STD_BOUNDS = (-10.0, 2.0)
@@ -273,6 +274,10 @@ class RoboKoopPolicy(SACPolicy):
     :param exploration_std: ``"constant"`` (default): a learnable log-std per action dimension;
         ``"latent"``: a linear map of the actor's latent (state-dependent, as CURL's and SB3's actors),
         starting at ``log_std_init`` everywhere.
+    :param weight_init: ``"default"``: PyTorch's layer initialisation; ``"orthogonal"``: orthogonal Linear
+        weights and delta-orthogonal convolutions with zero biases (SAC-AE's, CURL's and DrQ's scheme; see
+        ``sb3_robokoop.initialisation``) for the encoder, the actor's head or MLP and the Q networks. The
+        dynamics, Q, R, the goal latent, the exploration std and the contrastive W keep their own starts.
     :param augmentation_noise: multiplicative noise scale for state observations (MlpPolicy).
     """
 
@@ -310,6 +315,7 @@ class RoboKoopPolicy(SACPolicy):
         encoder_updates: str = "per_loss",
         prediction_trains_encoder: bool = False,
         exploration_std: str = "constant",
+        weight_init: str = "default",
         augmentation_noise: float = 0.01,
     ) -> None:
         if use_sde:
@@ -324,6 +330,8 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"encoder_updates must be one of {ENCODER_UPDATES}, got {encoder_updates!r}")
         if exploration_std not in EXPLORATION_STDS:
             raise ValueError(f"exploration_std must be one of {EXPLORATION_STDS}, got {exploration_std!r}")
+        if weight_init not in WEIGHT_INITS:
+            raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
         if not isinstance(prediction_trains_encoder, bool):
             raise ValueError(f"prediction_trains_encoder must be True or False, got {prediction_trains_encoder!r}")
         if prediction_trains_encoder and actor_features == "shared":
@@ -338,7 +346,8 @@ class RoboKoopPolicy(SACPolicy):
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
                                     actor_features=actor_features, koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
-                                    exploration_std=exploration_std, augmentation_noise=augmentation_noise)
+                                    exploration_std=exploration_std, weight_init=weight_init,
+                                    augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
                          activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
                          features_extractor_kwargs=features_extractor_kwargs, normalize_images=normalize_images,
@@ -355,7 +364,10 @@ class RoboKoopPolicy(SACPolicy):
     def _build(self, lr_schedule: Schedule) -> None:
         opts = self.koopman_options
         action_dim = int(np.prod(self.action_space.shape))
+        orthogonal = opts["weight_init"] == "orthogonal"
         self.encoder = self.make_features_extractor()
+        if orthogonal:
+            orthogonal_init_(self.encoder)
         self.key_encoder = self.make_features_extractor()
         self.key_encoder.load_state_dict(self.encoder.state_dict())
         self.key_encoder.requires_grad_(False)
@@ -372,6 +384,10 @@ class RoboKoopPolicy(SACPolicy):
                               ).to(self.device)
         critic_kwargs = dict(self.critic_kwargs, features_dim=features_dim, share_features_extractor=True)
         self.critic = RoboKoopCritic(features_extractor=self.encoder, **critic_kwargs).to(self.device)
+        if orthogonal:
+            for module in (self.actor.koopman_head, self.actor.mlp_head, *self.critic.q_networks):
+                if module is not None:
+                    orthogonal_init_(module)
         self.critic_target = RoboKoopCritic(features_extractor=self.key_encoder, **critic_kwargs).to(self.device)
         for target_net, net in zip(self.critic_target.q_networks, self.critic.q_networks):
             target_net.load_state_dict(net.state_dict())
