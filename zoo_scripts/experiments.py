@@ -105,7 +105,6 @@ SHARED_ABLATIONS = {
     "n-step-3": {"hyper": {"n_step": 3}, "policy": {"encoder_updates": "joint"}},
     "latent-head": {"policy": {"actor_features": "latent_head", "encoder_updates": "joint"}},
     "fp32-q-heads": {"hyper": {"fp32_q_heads": True}, "policy": {"encoder_updates": "joint"}},
-    "fp32-q-heads-per-loss": {"hyper": {"fp32_q_heads": True}},
     "q-init-10": {"policy": {"q_init": 10.0, "encoder_updates": "joint"}},
     "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},  # the default since; its runs stand for robokoop's
     "prediction-to-encoder": {"policy": {"prediction_trains_encoder": True}},
