@@ -110,6 +110,7 @@ SHARED_ABLATIONS = {
     "prediction-to-encoder": {"policy": {"prediction_trains_encoder": True}},
     "latent-std": {"policy": {"exploration_std": "latent"}},
     "orthogonal-init": {"policy": {"weight_init": "orthogonal"}},
+    "curl-update-freq": {"hyper": {"actor_update_freq": 2, "target_update_interval": 2}},  # CURL's actor / target cadence
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
