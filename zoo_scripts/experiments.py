@@ -112,6 +112,7 @@ SHARED_ABLATIONS = {
     "orthogonal-init": {"policy": {"weight_init": "orthogonal"}},
     "curl-update-freq": {"hyper": {"actor_update_freq": 2, "target_update_interval": 2}},  # CURL's actor / target cadence
     "dt-range-4": {"policy": {"dt_range": 4.0}},  # dt sits at its lower bound dt_init / 2 on states and pixels
+    "koopman-lr-1e-4": {"policy": {"koopman_lr": 1e-4}},  # the prediction loss's full Adam step on L, omega and dt
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
