@@ -111,7 +111,7 @@ SHARED_ABLATIONS = {
     "latent-std": {"policy": {"exploration_std": "latent"}},
     "orthogonal-init": {"policy": {"weight_init": "orthogonal"}},
     "curl-update-freq": {"hyper": {"actor_update_freq": 2, "target_update_interval": 2}},  # CURL's actor / target cadence
-    "dt-range-4": {"policy": {"dt_range": 4.0}},  # dt sits at its lower bound dt_init / 2 on states and pixels
+    "dt-range-4": {"policy": {"dt_range": 4.0}},  # dt sits at dt_init / 2 on pixels, near it on 2 of 3 state seeds
     "koopman-lr-1e-4": {"policy": {"koopman_lr": 1e-4}},  # the prediction loss's full Adam step on L, omega and dt
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
