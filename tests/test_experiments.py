@@ -40,6 +40,23 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
                          else [])
 
 
+@pytest.mark.parametrize("profile", ["cpu", "state"])
+@pytest.mark.parametrize("variant", sorted(experiments.SHARED_ABLATIONS))
+def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
+    """Each shared ablation's YAML is the profile's entry with the spec's algorithm, policy and encoder arguments set."""
+    spec = experiments.SHARED_ABLATIONS[variant]
+    _, path = experiments.variant_config(variant, "cartpole-swingup", profile, tmp_path)
+    entry = next(iter(yaml.safe_load(path.read_text()).values()))
+    profile_file, env = {"cpu": ("robokoop_cpu.yml", "RoboKoop/cartpole-swingup-v0"),
+                         "state": ("robokoop_state.yml", "RoboKoop/cartpole-swingup-state-v0")}[profile]
+    base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / profile_file).read_text())[env]
+    policy_kwargs, base_kwargs = (eval(e.pop("policy_kwargs"), {"dict": dict}) for e in (entry, base))
+    assert entry == {**base, **spec.get("hyper", {})}
+    expected = {**base_kwargs, **spec.get("policy", {})}
+    expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
+    assert policy_kwargs == expected
+
+
 @pytest.mark.parametrize("variant", ["robokoop", "shared-latent", "per-step-control", "bf16"])
 def test_ladder_configs_are_the_state_profile_with_one_change(tmp_path, variant):
     algo, path = experiments.variant_config(variant, "cartpole-swingup", "state", tmp_path)

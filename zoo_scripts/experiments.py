@@ -100,7 +100,8 @@ LADDER_VARIANTS = {
     "mlp-actor": {"policy": {"actor_features": "shared", "controller": "mlp", "encoder_updates": "joint"}},
     "bf16": {"hyper": {"bf16": True}},
 }
-#: Ablations run on both the state ladder and pixels (``sample-efficiency --variants n-step-3``).
+#: Ablations run on both the state ladder and pixels (``sample-efficiency --variants n-step-3``); ``features``:
+#: encoder arguments (``features_extractor_kwargs``).
 SHARED_ABLATIONS = {
     "n-step-3": {"hyper": {"n_step": 3}, "policy": {"encoder_updates": "joint"}},
     "latent-head": {"policy": {"actor_features": "latent_head", "encoder_updates": "joint"}},
@@ -113,6 +114,8 @@ SHARED_ABLATIONS = {
     "curl-update-freq": {"hyper": {"actor_update_freq": 2, "target_update_interval": 2}},  # CURL's actor / target cadence
     "dt-range-4": {"policy": {"dt_range": 4.0}},  # dt sits at dt_init / 2 on pixels, near it on 2 of 3 state seeds
     "koopman-lr-1e-4": {"policy": {"koopman_lr": 1e-4}},  # the prediction loss's full Adam step on L, omega and dt
+    "latent-64": {"features": {"features_dim": 64}},  # 32 modes (CURL's and To-KPM's latent is 50); the step 0.72x
+    "batch-128": {"hyper": {"batch_size": 128}},  # the paper's batch; the step 1.7x
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
@@ -140,6 +143,11 @@ def _load_entry(config: Path, task: str, profile: str = "cpu") -> dict:
         return copy.deepcopy(yaml.safe_load(f)[env_id(task, profile)])
 
 
+def _dict_expression(kwargs: dict) -> str:
+    """``kwargs`` as the ``dict(...)`` expression the zoo's YAML holds (nested dicts as ``dict(...)`` too)."""
+    return "dict(" + ", ".join(f"{k}={_dict_expression(v) if isinstance(v, dict) else repr(v)}" for k, v in kwargs.items()) + ")"
+
+
 def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tuple[str, Path]:
     """Write the YAML of one variant (derived from sb3_robokoop/hyperparams/) and return (algo, path)."""
     robokoop_file, sac_file = PROFILES[profile]
@@ -155,9 +163,13 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         spec = {**VARIANTS, **JOINT_ENCODER_VARIANTS, **SHARED_LATENT_VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS,
                 **SHARED_ABLATIONS}[variant]
         entry.update(spec.get("hyper", {}))
-        if spec.get("policy"):
-            extra = ", ".join(f"{k}={v!r}" for k, v in spec["policy"].items())
-            entry["policy_kwargs"] = entry["policy_kwargs"].rstrip()[:-1] + f", {extra})"
+        if spec.get("policy") or spec.get("features"):
+            policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
+            policy_kwargs.update(spec.get("policy", {}))
+            if spec.get("features"):
+                policy_kwargs["features_extractor_kwargs"] = {**policy_kwargs.get("features_extractor_kwargs", {}),
+                                                              **spec["features"]}
+            entry["policy_kwargs"] = _dict_expression(policy_kwargs)
         if spec.get("callback"):
             entry["callback"] = [{"sb3_robokoop.callbacks.AuxiliaryLossCallback": spec["callback"]}]
     out_dir.mkdir(parents=True, exist_ok=True)
