@@ -34,7 +34,10 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
                 "robokoop-shared": {"actor_features": "shared", "encoder_updates": "joint"},
                 "robokoop-joint": {"encoder_updates": "joint"}}.get(variant, {})
     assert {k: policy_kwargs[k] for k in expected} == expected
-    assert {k: v for k, v in policy_kwargs.items() if k not in expected} == eval(base["policy_kwargs"], {"dict": dict})
+    base_kwargs = eval(base["policy_kwargs"], {"dict": dict})
+    if variant in ("init-constant-random", "robokoop-shared", "robokoop-joint"):  # run while the latent was 256 reals
+        base_kwargs["features_extractor_kwargs"]["features_dim"] = 256
+    assert {k: v for k, v in policy_kwargs.items() if k not in expected} == base_kwargs
     callbacks = entry.get("callback", [])
     assert callbacks == ([{"sb3_robokoop.callbacks.AuxiliaryLossCallback": {"prediction_coef": 0.0}}] if variant == "contrastive"
                          else [])
@@ -54,7 +57,22 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
     assert entry == {**base, **spec.get("hyper", {})}
     expected = {**base_kwargs, **spec.get("policy", {})}
     expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
+    if profile == "cpu" and variant not in ("latent-64", "batch-128"):  # run while the CPU profile's latent was 256
+        expected["features_extractor_kwargs"]["features_dim"] = 256
     assert policy_kwargs == expected
+
+
+def test_the_cpu_profile_latent_is_64_and_the_runs_made_at_256_keep_it(tmp_path):
+    """The CPU profile's default latent is 64 reals; runs made before keep 256 there, and only there."""
+    def features_dim(variant, profile):
+        entry = next(iter(yaml.safe_load(experiments.variant_config(variant, "cartpole-swingup", profile, tmp_path)[1]
+                                         .read_text()).values()))
+        return eval(entry["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]["features_dim"]
+
+    assert [features_dim(v, "cpu") for v in ("robokoop", "dense", "contrastive", "latent-64")] == [64] * 4
+    assert [features_dim(v, "cpu") for v in ("per-loss-encoder", "contrastive-latent-256", "robokoop-shared",
+                                             "init-learnable-random")] == [256] * 4
+    assert features_dim("per-loss-encoder", "paper") == 256 and features_dim("per-loss-encoder", "state") == 64
 
 
 @pytest.mark.parametrize("variant", ["robokoop", "shared-latent", "per-step-control", "bf16"])
@@ -251,5 +269,5 @@ def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatc
     monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
     experiments.train("sample_efficiency", "robokoop", "cartpole-swingup", 1, 40_000, "cpu", 10_000, 10)
     folder = commands[0][commands[0].index("-f") + 1]
-    assert folder == str(tmp_path / "sample_efficiency" / "per-loss-encoder" / "seed1")
+    assert folder == str(tmp_path / "sample_efficiency" / "latent-64" / "seed1")
     assert not (tmp_path / "sample_efficiency" / "robokoop").exists()

@@ -77,6 +77,8 @@ VARIANTS = {
     "dense": {"policy": {"dynamics": "dense"}},
     "contrastive": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0}},
 }
+#: Runs of the comparison arms made while the CPU profile's latent was 256 reals (see CPU_LATENT_256).
+LATENT_256_VARIANTS = {"contrastive-latent-256": VARIANTS["contrastive"]}
 #: Runs made before the auxiliary losses had their own Adam (``encoder_updates="joint"``, the default until then):
 #: kept under their own names so that every published number keeps the configuration that made it.
 JOINT_ENCODER_VARIANTS = {
@@ -107,30 +109,34 @@ SHARED_ABLATIONS = {
     "latent-head": {"policy": {"actor_features": "latent_head", "encoder_updates": "joint"}},
     "fp32-q-heads": {"hyper": {"fp32_q_heads": True}, "policy": {"encoder_updates": "joint"}},
     "q-init-10": {"policy": {"q_init": 10.0, "encoder_updates": "joint"}},
-    "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},  # the default since; its runs stand for robokoop's
+    "per-loss-encoder": {"policy": {"encoder_updates": "per_loss"}},  # the default since; on the ladder robokoop's runs
     "prediction-to-encoder": {"policy": {"prediction_trains_encoder": True}},
     "latent-std": {"policy": {"exploration_std": "latent"}},
     "orthogonal-init": {"policy": {"weight_init": "orthogonal"}},
     "curl-update-freq": {"hyper": {"actor_update_freq": 2, "target_update_interval": 2}},  # CURL's actor / target cadence
     "dt-range-4": {"policy": {"dt_range": 4.0}},  # dt sits at dt_init / 2 on pixels, near it on 2 of 3 state seeds
     "koopman-lr-1e-4": {"policy": {"koopman_lr": 1e-4}},  # the prediction loss's full Adam step on L, omega and dt
-    "latent-64": {"features": {"features_dim": 64}},  # 32 modes (CURL's and To-KPM's latent is 50); the step 0.72x
+    "latent-64": {"features": {"features_dim": 64}},  # the CPU profile's default since; its runs stand for robokoop's
     "batch-128": {"hyper": {"batch_size": 128}},  # the paper's batch; the step 1.7x
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
             "state": ("robokoop_state.yml", "sac_state.yml")}
 #: The sample-efficiency comparison: the RoboKoop variants above and SB3 SAC.
-COMPARED = [*VARIANTS, "sac", *JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *SHARED_ABLATIONS]
+COMPARED = [*VARIANTS, "sac", *JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *LATENT_256_VARIANTS, *SHARED_ABLATIONS]
 #: The initialisation ablation, run with the shared-latent actor (see SHARED_LATENT_VARIANTS).
 INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega, "actor_features": "shared",
                                                   "encoder_updates": "joint"}}
                  for mu in ("constant", "learnable") for omega in ("increasing", "random")}
+#: Variants whose CPU-profile runs were made while that profile's latent was the paper's 256 reals (until
+#: ``latent-64`` became its default): on the ``cpu`` profile they pin ``features_dim=256``, as they were run.
+CPU_LATENT_256 = {*JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *LATENT_256_VARIANTS, *INIT_VARIANTS,
+                  *(v for v in SHARED_ABLATIONS if v not in ("latent-64", "batch-128"))}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
             ("ladder", "robokoop"): ("ladder", "per-loss-encoder"),
-            ("sample_efficiency", "robokoop"): ("sample_efficiency", "per-loss-encoder")}
+            ("sample_efficiency", "robokoop"): ("sample_efficiency", "latent-64")}
 
 
 def env_id(task: str, profile: str = "cpu") -> str:
@@ -160,8 +166,10 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         entry = sac
     else:
         algo = "robokoop"
-        spec = {**VARIANTS, **JOINT_ENCODER_VARIANTS, **SHARED_LATENT_VARIANTS, **INIT_VARIANTS, **LADDER_VARIANTS,
-                **SHARED_ABLATIONS}[variant]
+        spec = {**VARIANTS, **JOINT_ENCODER_VARIANTS, **SHARED_LATENT_VARIANTS, **LATENT_256_VARIANTS, **INIT_VARIANTS,
+                **LADDER_VARIANTS, **SHARED_ABLATIONS}[variant]
+        if profile == "cpu" and variant in CPU_LATENT_256:
+            spec = {**spec, "features": {"features_dim": 256, **spec.get("features", {})}}
         entry.update(spec.get("hyper", {}))
         if spec.get("policy") or spec.get("features"):
             policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
