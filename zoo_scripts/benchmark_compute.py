@@ -3,6 +3,7 @@
     python zoo_scripts/benchmark_compute.py [--repeats 15] [--quick]
     python zoo_scripts/benchmark_compute.py --precision [--repeats 7]   # only 5., for this CPU's table
     python zoo_scripts/benchmark_compute.py --step-parts [--repeats 15]  # only 6.
+    python zoo_scripts/benchmark_compute.py --allocator [--repeats 5]    # only 7.
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
@@ -16,11 +17,14 @@
 6. the parts of an agent step that a cheaper form replaced, each against the form it replaced,
    interleaved: the target networks' EMA (SB3's ``polyak_update`` vs ``soft_update``), the
    actor's backward pass (every leaf vs the actor's parameters only), and a 72 px frame
-   (dm-control's 2048 px shadow map vs ``shadow_size=1024``).
+   (dm-control's 2048 px shadow map vs ``shadow_size=1024``);
+7. the CPU profile's step with glibc's default allocator against ``retain_freed_memory``: one child
+   process each, run side by side so that the machine's load falls on both, CPU time, page faults
+   and wall time per step.
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
-``--step-parts`` writes benchmarks/step_parts.json.
+``--step-parts`` writes benchmarks/step_parts.json; ``--allocator`` benchmarks/allocator.json.
 No number is asserted anywhere: this script prints what it measures.
 """
 
@@ -29,6 +33,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import resource
+import subprocess
+import sys
 import time
 from datetime import date
 from pathlib import Path
@@ -44,6 +51,7 @@ from stable_baselines3.common.vec_env import VecFrameStack, VecTransposeImage
 from torch import nn
 
 from sb3_robokoop import RoboKoop
+from sb3_robokoop.allocator import retain_freed_memory
 from sb3_robokoop.buffers import SequenceReplayBuffer
 from sb3_robokoop.envs import DMCPixels
 from sb3_robokoop.koopman import DenseKoopman, SpectralKoopman
@@ -52,9 +60,12 @@ from sb3_robokoop.robokoop.robokoop import soft_update
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
 CONFIGS = {
-    "paper (100->84 px, batch 128, fp32)": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=0.25),
-    "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0),
-    "CPU profile (72->64 px, batch 64, bf16)": dict(size=72, crop=64, batch=64, bf16=True, channels_last=True, fraction=0.25),
+    "paper (100->84 px, batch 128, fp32)": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=0.25,
+                                                features=256),
+    "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0,
+                                                 features=256),
+    "CPU profile (72->64 px, batch 64, bf16)": dict(size=72, crop=64, batch=64, bf16=True, channels_last=True, fraction=0.25,
+                                                    features=64),
 }
 
 
@@ -78,7 +89,8 @@ def robokoop_model(cfg: dict, controller: str = "lqr") -> RoboKoop:
     model = RoboKoop("CnnPolicy", pixel_env(cfg["size"]), batch_size=cfg["batch"], learning_starts=cfg["batch"] + 10,
                      buffer_size=2000, bf16=cfg["bf16"], prediction_batch_fraction=cfg["fraction"], device="cpu", seed=0,
                      policy_kwargs=dict(controller=controller,
-                                        features_extractor_kwargs=dict(crop_size=cfg["crop"], channels_last=cfg["channels_last"])))
+                                        features_extractor_kwargs=dict(crop_size=cfg["crop"], channels_last=cfg["channels_last"],
+                                                                       features_dim=cfg["features"])))
     model.learn(cfg["batch"] + 20)
     return model
 
@@ -186,6 +198,45 @@ def bench_step_parts(repeats: int) -> dict:
         before, after = result[name].values()
         result[name]["ratio"] = after / before
     return result
+
+
+def allocator_child(setting: str, steps: int) -> None:
+    """One side of ``--allocator``: time ``steps`` CPU-profile gradient steps at one thread, print them per step as JSON."""
+    if setting == "retained":
+        retain_freed_memory()
+    th.set_num_threads(1)
+    th.manual_seed(0)
+    model = robokoop_model(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"])
+    for _ in range(3):
+        model._gradient_step(64)
+    before, start = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+    for _ in range(steps):
+        model._gradient_step(64)
+    after, wall = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter() - start
+    print(json.dumps({"wall_s": wall / steps, "user_s": (after.ru_utime - before.ru_utime) / steps,
+                      "system_s": (after.ru_stime - before.ru_stime) / steps,
+                      "minor_faults": (after.ru_minflt - before.ru_minflt) / steps}))
+
+
+def bench_allocator(repeats: int, steps: int = 15) -> dict:
+    """glibc's default allocator against ``retain_freed_memory``, side by side in ``repeats`` rounds; medians per step."""
+    settings = {"glibc default": "default", "retain_freed_memory": "retained"}
+    rows: dict[str, list[dict]] = {name: [] for name in settings}
+    for _ in range(repeats):
+        children = {name: subprocess.Popen([sys.executable, __file__, "--allocator-child", setting, "--steps", str(steps)],
+                                           stdout=subprocess.PIPE, text=True) for name, setting in settings.items()}
+        for name, child in children.items():
+            out, _ = child.communicate()
+            if child.returncode:
+                raise RuntimeError(f"the {name} child failed with exit status {child.returncode}")
+            rows[name].append(json.loads(out.strip().splitlines()[-1]))
+    per_step = {name: {key: float(np.median([row[key] for row in values])) for key in values[0]} for name, values in rows.items()}
+    default, retained = per_step["glibc default"], per_step["retain_freed_memory"]
+    cpu = {name: values["user_s"] + values["system_s"] for name, values in per_step.items()}
+    return {"cpu": cpu_model_name(), "torch": th.__version__, "date": str(date.today()), "rounds": repeats,
+            "steps_per_round": steps, "per_step": per_step, "cpu_s_per_step": cpu,
+            "cpu_ratio (retained / default)": cpu["retain_freed_memory"] / cpu["glibc default"],
+            "wall_ratio (retained / default)": retained["wall_s"] / default["wall_s"]}
 
 
 def bench_precision(repeats: int) -> dict:
@@ -421,8 +472,19 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats and horizons (a smoke run)")
     parser.add_argument("--precision", action="store_true", help="only the fp32/bf16 x channels_last table of this CPU")
     parser.add_argument("--step-parts", action="store_true", help="only the replaced parts of a step against their old forms")
+    parser.add_argument("--allocator", action="store_true", help="only glibc's default allocator against retain_freed_memory")
+    parser.add_argument("--allocator-child", choices=["default", "retained"], help=argparse.SUPPRESS)
+    parser.add_argument("--steps", type=int, default=15, help="gradient steps per round of --allocator")
     args = parser.parse_args()
+    if args.allocator_child:
+        allocator_child(args.allocator_child, args.steps)
+        return
     repeats = 3 if args.quick else args.repeats
+    if args.allocator:
+        result = bench_allocator(repeats, args.steps)
+        (OUT / "allocator.json").write_text(json.dumps(result, indent=1))
+        print(json.dumps(result, indent=1))
+        return
     if args.step_parts:
         result = bench_step_parts(repeats)
         (OUT / "step_parts.json").write_text(json.dumps(result, indent=1))

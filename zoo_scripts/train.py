@@ -3,15 +3,19 @@
 One flag more: ``--checkpoint-dir DIR [--checkpoint-freq N]`` checkpoints atomically to DIR
 every N environment steps (default 2500) and, when DIR already holds a checkpoint, resumes
 from it exactly, so the same command starts a run and continues it after a crash.
+
+It keeps the memory a gradient step frees for the next one (``sb3_robokoop.allocator``).
 """
 
 import argparse
 import sys
 
+from sb3_robokoop.allocator import retain_freed_memory
 from sb3_robokoop.zoo import register_with_zoo, use_atomic_checkpoints
 
 
 def main() -> None:
+    retain_freed_memory()  # the CPU step 0.85x the CPU time (benchmark_compute.py --allocator)
     register_with_zoo()
     from rl_zoo3.train import train
 

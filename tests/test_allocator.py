@@ -1,0 +1,29 @@
+"""retain_freed_memory: a CPU-profile gradient step reuses the memory it freed instead of faulting it in again.
+
+The truth is the kernel's own count of minor page faults (``getrusage``), read in one child process per setting.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARK = Path(__file__).resolve().parent.parent / "zoo_scripts" / "benchmark_compute.py"
+
+
+def per_step(setting: str) -> dict:
+    out = subprocess.run([sys.executable, str(BENCHMARK), "--allocator-child", setting, "--steps", "5"],
+                         capture_output=True, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_a_gradient_step_stops_faulting_in_the_memory_it_freed():
+    if not subprocess.run([sys.executable, "-c", "from sb3_robokoop.allocator import retain_freed_memory as r; "
+                           "raise SystemExit(0 if r() else 1)"]).returncode == 0:
+        pytest.skip("malloc is not glibc's: nothing to tune")
+    default, retained = per_step("default"), per_step("retained")
+    assert default["minor_faults"] > 1000  # glibc's default: about 10 000 a step (40 MB of fresh pages)
+    assert retained["minor_faults"] < default["minor_faults"] / 20  # 0-35 a step here: the heap keeps what it freed
+    assert retained["system_s"] <= default["system_s"]
