@@ -57,7 +57,7 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
     assert entry == {**base, **spec.get("hyper", {})}
     expected = {**base_kwargs, **spec.get("policy", {})}
     expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
-    if profile == "cpu" and variant not in ("latent-64", "batch-128"):  # run while the CPU profile's latent was 256
+    if profile == "cpu" and variant in experiments.CPU_LATENT_256:  # run while the CPU profile's latent was 256
         expected["features_extractor_kwargs"]["features_dim"] = 256
     assert policy_kwargs == expected
 

@@ -117,7 +117,9 @@ SHARED_ABLATIONS = {
     "dt-range-4": {"policy": {"dt_range": 4.0}},  # dt sits at dt_init / 2 on pixels, near it on 2 of 3 state seeds
     "koopman-lr-1e-4": {"policy": {"koopman_lr": 1e-4}},  # the prediction loss's full Adam step on L, omega and dt
     "latent-64": {"features": {"features_dim": 64}},  # the CPU profile's default since; its runs stand for robokoop's
-    "batch-128": {"hyper": {"batch_size": 128}},  # the paper's batch; the step 1.7x
+    "batch-128": {"hyper": {"batch_size": 128}},  # the paper's batch; the step 1.35x at the 64 latent
+    # latent-64's dt scale without its size: is it dt_init = 1/n (1/32 there) that lets dt off its bound?
+    "latent-256-dt-1-32": {"features": {"features_dim": 256}, "policy": {"dt_init": 1 / 32}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
@@ -131,7 +133,8 @@ INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": 
 #: Variants whose CPU-profile runs were made while that profile's latent was the paper's 256 reals (until
 #: ``latent-64`` became its default): on the ``cpu`` profile they pin ``features_dim=256``, as they were run.
 CPU_LATENT_256 = {*JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *LATENT_256_VARIANTS, *INIT_VARIANTS,
-                  *(v for v in SHARED_ABLATIONS if v not in ("latent-64", "batch-128"))}
+                  "n-step-3", "latent-head", "fp32-q-heads", "q-init-10", "per-loss-encoder", "prediction-to-encoder",
+                  "latent-std", "orthogonal-init", "curl-update-freq", "dt-range-4", "koopman-lr-1e-4"}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
