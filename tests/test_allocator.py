@@ -20,10 +20,10 @@ def per_step(setting: str) -> dict:
 
 
 def test_a_gradient_step_stops_faulting_in_the_memory_it_freed():
-    if not subprocess.run([sys.executable, "-c", "from sb3_robokoop.allocator import retain_freed_memory as r; "
-                           "raise SystemExit(0 if r() else 1)"]).returncode == 0:
+    retained = per_step("retained")
+    if not retained["retained"]:
         pytest.skip("malloc is not glibc's: nothing to tune")
-    default, retained = per_step("default"), per_step("retained")
+    default = per_step("default")
     assert default["minor_faults"] > 1000  # glibc's default: about 10 000 a step (40 MB of fresh pages)
     assert retained["minor_faults"] < default["minor_faults"] / 20  # 0-35 a step here: the heap keeps what it freed
     assert retained["system_s"] <= default["system_s"]

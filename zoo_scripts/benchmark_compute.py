@@ -202,8 +202,7 @@ def bench_step_parts(repeats: int) -> dict:
 
 def allocator_child(setting: str, steps: int) -> None:
     """One side of ``--allocator``: time ``steps`` CPU-profile gradient steps at one thread, print them per step as JSON."""
-    if setting == "retained":
-        retain_freed_memory()
+    retained = setting == "retained" and retain_freed_memory()
     th.set_num_threads(1)
     th.manual_seed(0)
     model = robokoop_model(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"])
@@ -213,7 +212,7 @@ def allocator_child(setting: str, steps: int) -> None:
     for _ in range(steps):
         model._gradient_step(64)
     after, wall = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter() - start
-    print(json.dumps({"wall_s": wall / steps, "user_s": (after.ru_utime - before.ru_utime) / steps,
+    print(json.dumps({"retained": retained, "wall_s": wall / steps, "user_s": (after.ru_utime - before.ru_utime) / steps,
                       "system_s": (after.ru_stime - before.ru_stime) / steps,
                       "minor_faults": (after.ru_minflt - before.ru_minflt) / steps}))
 
@@ -230,7 +229,10 @@ def bench_allocator(repeats: int, steps: int = 15) -> dict:
             if child.returncode:
                 raise RuntimeError(f"the {name} child failed with exit status {child.returncode}")
             rows[name].append(json.loads(out.strip().splitlines()[-1]))
-    per_step = {name: {key: float(np.median([row[key] for row in values])) for key in values[0]} for name, values in rows.items()}
+    if not rows["retain_freed_memory"][0]["retained"]:
+        raise RuntimeError("retain_freed_memory does nothing here: malloc is not glibc's")
+    per_step = {name: {key: float(np.median([row[key] for row in values])) for key in values[0] if key != "retained"}
+                for name, values in rows.items()}
     default, retained = per_step["glibc default"], per_step["retain_freed_memory"]
     cpu = {name: values["user_s"] + values["system_s"] for name, values in per_step.items()}
     return {"cpu": cpu_model_name(), "torch": th.__version__, "date": str(date.today()), "rounds": repeats,
