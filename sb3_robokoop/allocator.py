@@ -5,8 +5,8 @@ net's outputs are 1-8 MB at the CPU profile's 64 px, batch 64). glibc's malloc s
 blocks above its mmap threshold with ``mmap`` and gives them back with ``munmap``, and
 trims the top of its heap once more than its trim threshold is free; the next step then
 touches fresh pages, each a minor page fault the kernel zero-fills. Measured on a CPU
-profile step at one thread: 13 748 faults per step and 0.017 s of system time against
-0.193 s of user time (README, "Choices the paper leaves open"). Raising both thresholds
+profile step at one thread (``benchmark_compute.py --allocator``, benchmarks/allocator.json):
+9629 faults per step and 0.012 s of system time against 0.144 s of user time. Raising both thresholds
 keeps freed blocks in the heap for reuse. The cost is memory: the process keeps its peak
 heap instead of returning it between steps.
 
