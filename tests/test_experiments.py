@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 import yaml
 from scipy import stats
 
@@ -271,3 +272,41 @@ def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatc
     folder = commands[0][commands[0].index("-f") + 1]
     assert folder == str(tmp_path / "sample_efficiency" / "latent-64" / "seed1")
     assert not (tmp_path / "sample_efficiency" / "robokoop").exists()
+
+
+def test_eigenspectrum_shows_the_default_arms_models_and_their_own_start(tmp_path, monkeypatch):
+    """The `robokoop` arm's models are the run standing for it (SAME_RUN); each model's eigenvalues are
+    exp(dt (mu_j +- i omega_j)) of its own parameters, and the start drawn is that of its mode count."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    from sb3_robokoop import RoboKoop
+    from sb3_robokoop.envs import make_dmc
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    env = VecFrameStack(make_vec_env(lambda: make_dmc("cartpole-swingup", height=40, width=40, fast_render=True), n_envs=1), 3)
+    model = RoboKoop("CnnPolicy", env, buffer_size=10, device="cpu",
+                     policy_kwargs=dict(net_arch=[32], features_extractor_kwargs=dict(crop_size=36, features_dim=12, num_filters=8)))
+    dynamics = model.policy.actor.dynamics
+    with th.no_grad():
+        dynamics.omega.add_(th.linspace(0.1, 0.6, 6))  # a learned spectrum, not the start
+    standing_in = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]
+    folder = tmp_path / "runs" / "sample_efficiency" / standing_in / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    folder.mkdir(parents=True)
+    model.save(folder / "RoboKoop-cartpole-swingup-v0.zip")
+
+    experiments.main(["eigenspectrum", "--seeds", "0"])
+    summary = json.loads((tmp_path / "eigenspectrum.json").read_text())
+    assert list(summary) == ["initialisation, 6 modes", "robokoop seed 0"]
+    dt, mu, omega = float(dynamics.dt.detach()), dynamics.mu.detach().double().numpy(), dynamics.omega.detach().double().numpy()
+    by_hand = np.exp(dt * np.concatenate([mu + 1j * omega, mu - 1j * omega]))
+    learned = summary["robokoop seed 0"]
+    assert learned["n"] == 12 and learned["model"].endswith(f"{standing_in}/seed0/robokoop/RoboKoop-cartpole-swingup-v0_1/"
+                                                             "RoboKoop-cartpole-swingup-v0.zip")
+    np.testing.assert_allclose(learned["max_abs"], np.abs(by_hand).max(), rtol=1e-5)
+    np.testing.assert_allclose(learned["mean_real"], by_hand.real.mean(), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(learned["fraction_negative_real"], (by_hand.real < 0).mean())
+    start = np.exp(np.concatenate([-0.2 + 1j * np.pi * np.arange(1, 7), -0.2 - 1j * np.pi * np.arange(1, 7)]) / 6)
+    np.testing.assert_allclose(summary["initialisation, 6 modes"]["mean_real"], start.real.mean(), rtol=1e-5, atol=1e-6)
+    assert (tmp_path / "eigenspectrum.png").stat().st_size > 0

@@ -407,9 +407,12 @@ def cmd_summary(args) -> None:
 
 
 def final_model(experiment: str, variant: str, seed: int) -> Path | None:
-    """The model the run's last part saved when it finished (the zoo names it after its log folder's env)."""
+    """The model the run's last part saved when it finished (the zoo names it after its log folder's env); without
+    one, that of the run standing for the arm (``SAME_RUN``), as ``evaluations`` does."""
     finals = [folder / f"{folder.name.rsplit('_', 1)[0]}.zip" for folder in _zoo_folders(experiment, variant, seed)]
     finals = [p for p in finals if p.exists()]
+    if not finals and (experiment, variant) in SAME_RUN:
+        return final_model(*SAME_RUN[experiment, variant], seed)
     return finals[-1] if finals else None
 
 
@@ -440,8 +443,6 @@ def cmd_eigenspectrum(args) -> None:
                           "fraction_negative_real": float((values.real < 0).mean()), "max_abs": float(np.abs(values).max()),
                           "model": source}
 
-    start = SpectralKoopman(128, 1).discrete_eigenvalues()  # RoboKoop's default initialisation, 128 complex modes
-    add("initialisation", np.concatenate([start, start.conj()]), "SpectralKoopman(128, 1): mu = -0.2, omega_j = j pi")
     for variant in ("robokoop", "dense", "robokoop-shared", "dense-shared"):
         for seed in args.seeds:
             path = final_model("sample_efficiency", variant, seed)
@@ -451,9 +452,16 @@ def cmd_eigenspectrum(args) -> None:
             if not variant.startswith("dense"):
                 values = np.concatenate([values, values.conj()])  # one eigenvalue per complex mode, and its conjugate
             add(f"{variant} seed {seed}", values, _shown(path))
-    if len(eigen) == 1:
+    if not eigen:
         print("no trained robokoop/dense models under benchmarks/runs/sample_efficiency yet")
         return
+    learned = list(eigen)
+    for n_modes in sorted({summary[label]["n"] // 2 for label in learned}):  # the start of each latent size shown
+        start = SpectralKoopman(n_modes, 1).discrete_eigenvalues()
+        add(f"initialisation, {n_modes} modes", np.concatenate([start, start.conj()]),
+            f"SpectralKoopman({n_modes}, 1): mu = -0.2, omega_j = j pi, dt = 1/{n_modes}")
+    order = [*(label for label in eigen if label not in learned), *learned]  # the starts first, under the learned
+    eigen, summary = {label: eigen[label] for label in order}, {label: summary[label] for label in order}
     eigenvalue_figure(eigen, title="learned discrete Koopman eigenvalues").savefig(BENCH / "eigenspectrum.png", dpi=110)
     (BENCH / "eigenspectrum.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps(summary, indent=1))
