@@ -117,7 +117,7 @@ SHARED_ABLATIONS = {
     "dt-range-4": {"policy": {"dt_range": 4.0}},  # dt sits at dt_init / 2 on pixels, near it on 2 of 3 state seeds
     "koopman-lr-1e-4": {"policy": {"koopman_lr": 1e-4}},  # the prediction loss's full Adam step on L, omega and dt
     "latent-64": {"features": {"features_dim": 64}},  # the CPU profile's default since; its runs stand for robokoop's
-    "batch-128": {"hyper": {"batch_size": 128}},  # the paper's batch; the step 1.35x at the 64 latent
+    "batch-128": {"hyper": {"batch_size": 128}},  # the paper's batch; a gradient step 1.86x the default's
     # latent-64's dt scale without its size: is it dt_init = 1/n (1/32 there) that lets dt off its bound?
     "latent-256-dt-1-32": {"features": {"features_dim": 256}, "policy": {"dt_init": 1 / 32}},
 }
