@@ -26,7 +26,8 @@ def _experiment_section(path: Path) -> str:
     lines = [f"## {name.replace('_', ' ').capitalize()}: {task}", "",
              f"`{command}`: budget {data['env_steps']} environment steps, evaluation every {data['eval_every_env_steps']} "
              f"environment steps over {data['eval_episodes']} episodes, profile `{data['profile']}`.", "",
-             "| variant | seeds run (planned) | env steps reached | final return mean ± std over seeds | IQM over seeds [95% CI] |",
+             "| variant | seeds run (planned) | env steps reached | final return mean ± std (ddof 0) over seeds "
+             "| IQM over seeds [95% CI] |",
              "| --- | --- | --- | --- | --- |"]
     for variant, row in results.items():
         if len(row["seeds"]) > 1:
