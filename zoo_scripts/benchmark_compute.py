@@ -205,12 +205,13 @@ def allocator_child(setting: str, steps: int) -> None:
     retained = setting == "retained" and retain_freed_memory()
     th.set_num_threads(1)
     th.manual_seed(0)
-    model = robokoop_model(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"])
+    cfg = CONFIGS["CPU profile (72->64 px, batch 64, bf16)"]
+    model = robokoop_model(cfg)
     for _ in range(3):
-        model._gradient_step(64)
+        model._gradient_step(cfg["batch"])
     before, start = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
     for _ in range(steps):
-        model._gradient_step(64)
+        model._gradient_step(cfg["batch"])
     after, wall = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter() - start
     print(json.dumps({"retained": retained, "wall_s": wall / steps, "user_s": (after.ru_utime - before.ru_utime) / steps,
                       "system_s": (after.ru_stime - before.ru_stime) / steps,
@@ -243,14 +244,15 @@ def bench_allocator(repeats: int, steps: int = 15) -> dict:
 
 def bench_precision(repeats: int) -> dict:
     """The CPU profile's RoboKoop step in fp32 / bf16 x channels_last off / on, interleaved, medians."""
-    models = {}
+    profile, models = CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], {}
     for bf16 in (False, True):
         for channels_last in (False, True):
             th.manual_seed(0)
-            cfg = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=bf16, channels_last=channels_last)
+            cfg = dict(profile, bf16=bf16, channels_last=channels_last)
             models[f"{'bf16' if bf16 else 'fp32'}, channels_last {'on' if channels_last else 'off'}"] = robokoop_model(cfg)
     # interleaved, so load on a shared machine falls on every setting alike
-    steps = _interleaved_medians({name: lambda m=model: m._gradient_step(64) for name, model in models.items()}, repeats)
+    steps = _interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"]) for name, model in models.items()},
+                                 repeats)
     native, why = cpu_has_native_bf16()
     return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
             "torch": th.__version__, "date": str(date.today()), "repeats": repeats, "step_s": steps,

@@ -443,6 +443,7 @@ def cmd_eigenspectrum(args) -> None:
                           "fraction_negative_real": float((values.real < 0).mean()), "max_abs": float(np.abs(values).max()),
                           "model": source}
 
+    learned = []  # (label, eigenvalues, model file) of every finished model
     for variant in ("robokoop", "dense", "robokoop-shared", "dense-shared"):
         for seed in args.seeds:
             path = final_model("sample_efficiency", variant, seed)
@@ -451,17 +452,16 @@ def cmd_eigenspectrum(args) -> None:
             values = RoboKoop.load(path, device="cpu").policy.actor.dynamics.discrete_eigenvalues()
             if not variant.startswith("dense"):
                 values = np.concatenate([values, values.conj()])  # one eigenvalue per complex mode, and its conjugate
-            add(f"{variant} seed {seed}", values, _shown(path))
-    if not eigen:
+            learned.append((f"{variant} seed {seed}", values, _shown(path)))
+    if not learned:
         print("no trained robokoop/dense models under benchmarks/runs/sample_efficiency yet")
         return
-    learned = list(eigen)
-    for n_modes in sorted({summary[label]["n"] // 2 for label in learned}):  # the start of each latent size shown
+    for n_modes in sorted({len(values) // 2 for _, values, _ in learned}):  # each latent size's start, drawn first
         start = SpectralKoopman(n_modes, 1).discrete_eigenvalues()
         add(f"initialisation, {n_modes} modes", np.concatenate([start, start.conj()]),
             f"SpectralKoopman({n_modes}, 1): mu = -0.2, omega_j = j pi, dt = 1/{n_modes}")
-    order = [*(label for label in eigen if label not in learned), *learned]  # the starts first, under the learned
-    eigen, summary = {label: eigen[label] for label in order}, {label: summary[label] for label in order}
+    for entry in learned:
+        add(*entry)
     eigenvalue_figure(eigen, title="learned discrete Koopman eigenvalues").savefig(BENCH / "eigenspectrum.png", dpi=110)
     (BENCH / "eigenspectrum.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps(summary, indent=1))
