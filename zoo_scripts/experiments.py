@@ -124,6 +124,11 @@ SHARED_ABLATIONS = {
     "latent-256-dt-1-32": {"features": {"features_dim": 256}, "policy": {"dt_init": 1 / 32}},
     # SPR's form of the latent prediction: the Koopman rollout trains the encoder against EMA targets, by a cosine
     "self-predictive": {"policy": {"self_predictive": True}},
+    # DrQ's averaging: the critic target over K = 2 crops of o_{t+1}, and with it the critic loss over M = 2 crops of o_t
+    "drq-k2": {"hyper": {"target_augmentations": 2}},
+    "drq-k2-m2": {"hyper": {"target_augmentations": 2, "critic_augmentations": 2}},
+    # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
+    "fp32": {"hyper": {"bf16": False}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

@@ -83,7 +83,9 @@ class Encodings(NamedTuple):
     ``actor_latents``: y_t (B, 2n) for the actor loss, the own head's on the detached trunk, with
     grad to the head (None without one: the actor then takes ``latents`` detached). With the SPR-form loss
     (``self_predictive``): ``self_predictive_inputs`` y_t (P, 2n) through the head with grad into the
-    encoder, and ``self_predictive_targets`` (P, H, 2n), the EMA head's latents of o_{t+1..t+H}. The head is
+    encoder, and ``self_predictive_targets`` (P, H, 2n), the EMA head's latents of o_{t+1..t+H}. With DrQ's
+    averaging, ``next_latents`` and ``next_koopman`` hold K crops of o_{t+n'} (K B rows, crop-major) and
+    ``critic_latents`` M crops of o_t (M B rows with grad, ``latents`` its first B). The head is
     run once per step, inside the encodings' one bf16 autocast region (each region casts its
     weights, 5M at 64 px, anew); the critic step leaves it unchanged, so it is still current
     when the actor step uses it.
@@ -98,6 +100,7 @@ class Encodings(NamedTuple):
     prediction_inputs: th.Tensor
     self_predictive_inputs: th.Tensor | None = None
     self_predictive_targets: th.Tensor | None = None
+    critic_latents: th.Tensor | None = None
 
 
 def _iter_callbacks(callback: BaseCallback):
@@ -143,6 +146,13 @@ class RoboKoop(SAC):
         bf16 keeps 8 significant bits, so a Q value near 100 (cartpole's early returns at action
         repeat 8) is rounded to steps of 0.5, the size of the TD errors and action differences the
         critic has to resolve. The Q networks are about a tenth of the step's work.
+    :param target_augmentations: K, DrQ's target averaging: the critic target is the mean of the soft
+        target values of K independent augmentations (crops; noise draws for states) of o_{t+n'} (1: one, CURL's
+        form). Each extra one costs B more key-encoder forwards.
+    :param critic_augmentations: M, DrQ's critic averaging: the critic loss is the mean over M independent
+        augmentations of o_t, each against the same (averaged) target (1: one). The contrastive loss, the
+        prediction loss and the actor use the first. Each extra one costs B more encoder forwards and backwards,
+        the dearest part of a step.
     :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
     """
 
@@ -179,6 +189,8 @@ class RoboKoop(SAC):
         prediction_batch_fraction: float = 0.25,
         bf16: bool | str = False,
         fp32_q_heads: bool = False,
+        target_augmentations: int = 1,
+        critic_augmentations: int = 1,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -189,8 +201,10 @@ class RoboKoop(SAC):
         _init_setup_model: bool = True,
     ) -> None:
         for name, value in (("koopman_horizon", koopman_horizon), ("actor_update_freq", actor_update_freq),
-                            ("batch_size", batch_size), ("n_step", n_step)):
+                            ("batch_size", batch_size), ("n_step", n_step),
+                            ("target_augmentations", target_augmentations), ("critic_augmentations", critic_augmentations)):
             check_int(name, value)
+        self.target_augmentations, self.critic_augmentations = target_augmentations, critic_augmentations
         if n_step > koopman_horizon:
             raise ValueError(f"n_step must be in [1, koopman_horizon={koopman_horizon}] (the sampled sequences' length), "
                              f"got {n_step}")
@@ -424,7 +438,9 @@ class RoboKoop(SAC):
         batch_size = observations.shape[0]
         n_pred = self.prediction_batch_size(batch_size)
         dtype = th.bfloat16 if self.use_bf16 else th.float32
-        query_input = self.policy.augment(observations[:, 0], dtype)
+        # M crops of o_t (``critic_augmentations``): the first B rows serve every loss, the others the critic only
+        query_input = self.policy.augment(observations[:, 0].repeat(self.critic_augmentations, *(1,) * (observations.ndim - 2)),
+                                          dtype)
         one_step = bootstrap_index is None or bool((bootstrap_index == 1).all())
         if one_step:
             bootstrap, later = observations[:, 1], observations[:n_pred, 2:]
@@ -432,6 +448,8 @@ class RoboKoop(SAC):
             bootstrap = observations[th.arange(batch_size, device=observations.device), bootstrap_index]
             later = observations[:n_pred, 1:]
         key_images = [observations[:, 0], bootstrap, later.flatten(0, 1)]
+        n_keys = sum(len(images) for images in key_images)  # the extra target crops of o_{t+n'} follow these rows
+        key_images += [bootstrap] * (self.target_augmentations - 1)
         key_input = self.policy.augment(th.cat(key_images), dtype)
         encoder, key_encoder, head = self.policy.encoder, self.policy.key_encoder, self.policy.actor.koopman_head
         on_latent = self.policy.actor.head_input == "latent"
@@ -443,7 +461,8 @@ class RoboKoop(SAC):
                 query_trunk = th.cat([predicted_trunk, encoder.trunk(query_input[n_pred:])])
             else:
                 query_trunk = encoder.trunk(query_input)
-            latents = encoder.project(query_trunk)
+            critic_latents = encoder.project(query_trunk)
+            latents, query_trunk = critic_latents[:batch_size], query_trunk[:batch_size]
             if head is not None:
                 head_input = latents if on_latent else query_trunk
                 actor_latents = head(head_input.detach()).float()
@@ -453,23 +472,27 @@ class RoboKoop(SAC):
             with th.no_grad():
                 key_trunk = key_encoder.trunk(key_input)
                 key_latents = key_encoder.project(key_trunk)
-                keys = key_latents.float()
+                keys, extra_next = key_latents[:n_keys].float(), key_latents[n_keys:].float()
                 if head is None:
-                    koopman_keys = keys[batch_size:]
-                else:  # o_{t+n'}, o_{t+1..}
+                    koopman_keys, extra_koopman = keys[batch_size:], extra_next
+                else:  # o_{t+n'}, o_{t+1..}, then the extra crops of o_{t+n'}
                     head_source = (key_latents if on_latent else key_trunk)[batch_size:]
                     koopman_keys = head(head_source).float()
+                    koopman_keys, extra_koopman = koopman_keys[:n_keys - batch_size], koopman_keys[n_keys - batch_size:]
+                    head_source = head_source[:n_keys - batch_size]
                     if spr is not None:  # only the rows of the P predicted samples: o_{t+1} (one-step) and o_{t+2..}
                         first = n_pred if one_step else 0
                         spr_keys = spr.target_head(th.cat([head_source[:first], head_source[batch_size:]])).float()
-        positives, next_latents = keys[:batch_size], keys[batch_size : 2 * batch_size]
-        next_koopman = koopman_keys[:batch_size]
+        positives = keys[:batch_size]
+        next_latents = th.cat([keys[batch_size : 2 * batch_size], extra_next])
+        next_koopman = th.cat([koopman_keys[:batch_size], extra_koopman])
         targets = self._prediction_targets(koopman_keys, batch_size, n_pred, one_step)
         if head is None:
-            return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred])
+            return Encodings(latents, positives, next_latents, targets, None, next_koopman, latents[:n_pred],
+                             critic_latents=critic_latents)
         spr_targets = self._prediction_targets(spr_keys, n_pred if one_step else 0, n_pred, one_step) if spr is not None else None
         return Encodings(latents, positives, next_latents, targets, actor_latents, next_koopman, prediction_inputs,
-                         start if spr is not None else None, spr_targets)
+                         start if spr is not None else None, spr_targets, critic_latents)
 
     @staticmethod
     def _prediction_targets(keys: th.Tensor, first: int, n_pred: int, one_step: bool) -> th.Tensor:
@@ -500,8 +523,10 @@ class RoboKoop(SAC):
         latents, targets = encodings.latents, encodings.targets
         critic = self.policy.critic
         target_q = self._critic_target(encodings, returns, goal)
+        repeats = self.critic_augmentations
         with self._q_autocast():
-            current_q = critic.q_values(latents, batch.actions[:, 0])
+            current_q = critic.q_values(encodings.critic_latents, batch.actions[:, 0].repeat(repeats, 1))
+        target_q = target_q.repeat(repeats, 1)  # each crop of o_t against the same target: the mean over the M crops
         critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
         losses = {"train/critic_loss": critic_loss}
         if self.aux_callback is not None:
@@ -564,13 +589,15 @@ class RoboKoop(SAC):
 
     def _critic_target(self, encodings: Encodings, returns: NStepReturns, goal=None) -> th.Tensor:
         """``G_t + gamma^n' (1 - d) (min_i Q_targ,i(z_{t+n'}, u') - alpha log pi(u' | y_{t+n'}))``, u' sampled; no
-        bootstrap at a termination (``returns``: ``n_step_returns`` of the batch)."""
+        bootstrap at a termination (``returns``: ``n_step_returns`` of the batch). With K crops of o_{t+n'}
+        (``target_augmentations``), the soft value is averaged over them, each with its own u' (DrQ's eq. 3)."""
         actor = self.policy.actor
         with th.no_grad():
             next_actions, next_log_prob = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains(goal))
             with self._q_autocast():
                 next_q = th.cat(self.policy.critic_target.q_values(encodings.next_latents, next_actions), dim=1)
             next_q = next_q.min(dim=1, keepdim=True).values - self._entropy_coefficient() * next_log_prob.reshape(-1, 1)
+            next_q = next_q.reshape(self.target_augmentations, -1, 1).mean(dim=0)
             return returns.returns + returns.discounts * next_q
 
     def _is_diagnostic_step(self) -> bool:
