@@ -2,7 +2,9 @@
 
 The CNN is CURL's: a 3x3 stride-2 convolution, then ``num_layers - 1`` 3x3 stride-1
 convolutions of ``num_filters`` channels with ReLU, a linear layer to ``features_dim``
-and a LayerNorm. ``features_dim = 2n``: its first half is read as the real parts and its
+and a LayerNorm. ``conv_strides`` can downsample later layers too: a second stride-2
+layer divides the work of the three later convolutions by about four (the layers at full
+resolution are most of a CPU step). ``features_dim = 2n``: its first half is read as the real parts and its
 second half as the imaginary parts of n complex Koopman modes.
 
 Both encoders split into ``trunk`` (convolutions, or the hidden layers) and ``project`` (the
@@ -33,10 +35,12 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
     :param crop_size: side of the square crop the convolutions are built for.
     :param frame_stack: number of stacked RGB frames the first layer expects.
     :param channels_last: use the channels-last memory format (faster convolutions on CPU).
+    :param conv_strides: the stride of each of the ``num_layers`` convolutions (default: CURL's 2, then 1s).
     """
 
     def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 256, num_layers: int = 4,
-                 num_filters: int = 32, crop_size: int = 84, frame_stack: int = 3, channels_last: bool = False) -> None:
+                 num_filters: int = 32, crop_size: int = 84, frame_stack: int = 3, channels_last: bool = False,
+                 conv_strides: tuple[int, ...] | list[int] | None = None) -> None:
         super().__init__(observation_space, features_dim)
         shape = observation_space.shape
         if len(shape) != 3:
@@ -53,15 +57,33 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         if features_dim % 2:
             raise ValueError(f"features_dim must be even (real and imaginary halves), got {features_dim}")
         self.crop_size, self.frame_stack, self.channels_last = crop_size, frame_stack, channels_last
-        layers: list[nn.Module] = [nn.Conv2d(channels, num_filters, 3, stride=2), nn.ReLU()]
-        for _ in range(num_layers - 1):
-            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
+        self.conv_strides = self._check_strides(conv_strides, num_layers, crop_size)
+        layers: list[nn.Module] = []
+        for i, stride in enumerate(self.conv_strides):
+            layers += [nn.Conv2d(channels if i == 0 else num_filters, num_filters, 3, stride=stride), nn.ReLU()]
         self.convs = nn.Sequential(*layers, nn.Flatten())
         with th.no_grad():
             n_flat = self.convs(th.zeros(1, channels, crop_size, crop_size)).shape[1]
         self.head = nn.Sequential(nn.Linear(n_flat, features_dim), nn.LayerNorm(features_dim))
         if channels_last:
             self.convs.to(memory_format=th.channels_last)
+
+    @staticmethod
+    def _check_strides(conv_strides, num_layers: int, crop_size: int) -> tuple[int, ...]:
+        """``conv_strides`` as a tuple of ``num_layers`` positive ints that leave a feature map of at least 1 x 1."""
+        if conv_strides is None:
+            return (2,) + (1,) * (num_layers - 1)
+        strides = tuple(conv_strides)
+        if len(strides) != num_layers or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in strides):
+            raise ValueError(f"conv_strides must be {num_layers} positive integers (one per layer, num_layers={num_layers}), "
+                             f"got {conv_strides!r}")
+        size = crop_size
+        for stride in strides:
+            size = (size - 3) // stride + 1
+        if size < 1:
+            raise ValueError(f"conv_strides={strides} leave no feature map of a {crop_size} px crop; allowed: strides whose "
+                             f"3x3 convolutions keep at least one pixel")
+        return strides
 
     @property
     def output_layer(self) -> nn.Linear:
@@ -103,6 +125,23 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
         n_in = int(np.prod(observation_space.shape))
         self.net = nn.Sequential(nn.Linear(n_in, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
                                  nn.Linear(hidden_dim, features_dim), nn.LayerNorm(features_dim))
+
+    @staticmethod
+    def _check_strides(conv_strides, num_layers: int, crop_size: int) -> tuple[int, ...]:
+        """``conv_strides`` as a tuple of ``num_layers`` positive ints that leave a feature map of at least 1 x 1."""
+        if conv_strides is None:
+            return (2,) + (1,) * (num_layers - 1)
+        strides = tuple(conv_strides)
+        if len(strides) != num_layers or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in strides):
+            raise ValueError(f"conv_strides must be {num_layers} positive integers (one per layer, num_layers={num_layers}), "
+                             f"got {conv_strides!r}")
+        size = crop_size
+        for stride in strides:
+            size = (size - 3) // stride + 1
+        if size < 1:
+            raise ValueError(f"conv_strides={strides} leave no feature map of a {crop_size} px crop; allowed: strides whose "
+                             f"3x3 convolutions keep at least one pixel")
+        return strides
 
     @property
     def output_layer(self) -> nn.Linear:

@@ -29,6 +29,10 @@ DICT = spaces.Dict({"x": spaces.Box(-1.0, 1.0, (3,), np.float32)})
 FLOAT_IMAGE = spaces.Box(0.0, 1.0, (9, 32, 32), np.float32)
 ODD_FEATURES = {**SMALL_POLICY, "features_extractor_kwargs": dict(crop_size=28, features_dim=31, num_filters=8)}
 
+def _strides(strides):
+    return {**SMALL_POLICY, "features_extractor_kwargs": dict(crop_size=28, features_dim=32, num_filters=8, conv_strides=strides)}
+
+
 CASES = {
     "Dict observations, MlpPolicy": (lambda: RoboKoop("MlpPolicy", _FixedEnv(DICT)), "needs a Box observation space"),
     "Dict observations, CnnPolicy": (lambda: RoboKoop("CnnPolicy", _FixedEnv(DICT)), "needs a Box observation space"),
@@ -43,6 +47,12 @@ CASES = {
         "share_features_extractor must be True"),
     "odd features_dim": (lambda: RoboKoop("CnnPolicy", pixel_env(), policy_kwargs=ODD_FEATURES),
                          "features_dim must be even .* got 31"),
+    "conv_strides of the wrong length": (lambda: RoboKoop("CnnPolicy", pixel_env(), policy_kwargs=_strides((2, 2))),
+                                         r"conv_strides must be 4 positive integers .* got \(2, 2\)"),
+    "conv_strides of zero": (lambda: RoboKoop("CnnPolicy", pixel_env(), policy_kwargs=_strides((2, 0, 1, 1))),
+                             "conv_strides must be 4 positive integers"),
+    "conv_strides leaving no feature map": (lambda: RoboKoop("CnnPolicy", pixel_env(), policy_kwargs=_strides((2, 2, 2, 2))),
+                                            r"conv_strides=\(2, 2, 2, 2\) leave no feature map of a 28 px crop"),
     "n_envs=2": (lambda: RoboKoop("CnnPolicy", VecFrameStack(make_vec_env("RoboKoop/LinearPointMass-v0", n_envs=2), 3),
                                   policy_kwargs=SMALL_POLICY), r"one environment \(n_envs=1\).* got n_envs=2"),
 }

@@ -856,3 +856,22 @@ def test_set_goal_with_a_reacher_target_frame_changes_the_action_and_survives_sa
     np.testing.assert_array_equal(loaded.policy.actor.goal_observation.numpy(),
                                   model.policy.goal_observation_from_frame(frame).astype(np.float32))
     np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], after, rtol=1e-6)
+
+
+@pytest.mark.parametrize("strides,side", [(None, 7), ((2, 2, 1, 1), 2), ((1, 1, 1, 1), 20)])
+def test_conv_strides_set_each_layers_stride_and_the_feature_map(strides, side):
+    """A 28 px crop through 3x3 convolutions, side = floor((side - 3) / stride) + 1 per layer, by hand: CURL's
+    (2, 1, 1, 1) 28 -> 13 -> 11 -> 9 -> 7, (2, 2, 1, 1) 13 -> 6 -> 4 -> 2, (1, 1, 1, 1) 26 -> 24 -> 22 -> 20; the
+    head reads 8 filters x side^2."""
+    kwargs = dict(crop_size=28, features_dim=32, num_filters=8)
+    if strides is not None:
+        kwargs["conv_strides"] = strides
+    model = small_model(policy_kwargs={**SMALL_POLICY, "features_extractor_kwargs": kwargs})
+    encoder = model.policy.encoder
+    assert [conv.stride for conv in encoder.convs if isinstance(conv, th.nn.Conv2d)] == [
+        (s, s) for s in (strides or (2, 1, 1, 1))]
+    assert encoder.output_layer.in_features == 8 * side ** 2
+    model.learn(70)  # trains past learning_starts with the key encoder built alike
+    assert model._n_updates > 0
+    keys = [conv.stride for conv in model.policy.key_encoder.convs if isinstance(conv, th.nn.Conv2d)]
+    assert keys == [(s, s) for s in (strides or (2, 1, 1, 1))]

@@ -5,6 +5,7 @@
     python zoo_scripts/benchmark_compute.py --step-parts [--repeats 15]  # only 6.
     python zoo_scripts/benchmark_compute.py --allocator [--repeats 5]    # only 7.
     python zoo_scripts/benchmark_compute.py --cadence [--repeats 9]      # only 8.
+    python zoo_scripts/benchmark_compute.py --strides [--repeats 9]      # only 9.
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
@@ -23,12 +24,14 @@
    process each, run side by side so that the machine's load falls on both, CPU time, page faults
    and wall time per step;
 8. cheaper forms of the CPU profile's step against the default, interleaved: the actor and the
-   temperature every second step, and the prediction loss on an eighth of the batch.
+   temperature every second step, and the prediction loss on an eighth of the batch;
+9. the CPU profile's step with a second stride-2 convolution (``conv_strides=(2, 2, 1, 1)``) against
+   CURL's strides, at batch 64 and 128, interleaved: what a cheaper encoder pays for.
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
 ``--step-parts`` writes benchmarks/step_parts.json; ``--allocator`` benchmarks/allocator.json; ``--cadence``
-benchmarks/step_cadence.json.
+benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json.
 No number is asserted anywhere: this script prints what it measures.
 """
 
@@ -95,7 +98,8 @@ def robokoop_model(cfg: dict, controller: str = "lqr") -> RoboKoop:
                      buffer_size=2000, bf16=cfg["bf16"], prediction_batch_fraction=cfg["fraction"], device="cpu", seed=0,
                      policy_kwargs=dict(controller=controller,
                                         features_extractor_kwargs=dict(crop_size=cfg["crop"], channels_last=cfg["channels_last"],
-                                                                       features_dim=cfg["features"])))
+                                                                       features_dim=cfg["features"],
+                                                                       conv_strides=cfg.get("strides"))))
     model.learn(cfg["batch"] + 20)
     return model
 
@@ -287,6 +291,27 @@ def bench_cadence(repeats: int) -> dict:
         return (time.perf_counter() - start) / 2
 
     steps = _interleaved_medians({name: lambda m=model: two_steps(m) for name, model in models.items()}, repeats)
+    default = steps[next(iter(variants))]
+    return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
+            "torch": th.__version__, "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1), "step_s": steps,
+            "ratio_to_default": {name: value / default for name, value in steps.items()}}
+
+
+def bench_strides(repeats: int) -> dict:
+    """The CPU profile's step (bf16 as ``auto`` resolves it here) with CURL's strides and with a second stride-2
+    convolution, at batch 64 and 128, interleaved; seconds per gradient step and the ratio to the default."""
+    native, why = cpu_has_native_bf16()
+    profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=native)
+    variants = {"default (strides 2, 1, 1, 1; batch 64)": {},
+                "strides 2, 2, 1, 1; batch 64": {"strides": (2, 2, 1, 1)},
+                "strides 2, 1, 1, 1; batch 128": {"batch": 128},
+                "strides 2, 2, 1, 1; batch 128": {"strides": (2, 2, 1, 1), "batch": 128}}
+    models = {}
+    for name, change in variants.items():
+        th.manual_seed(0)
+        models[name] = (robokoop_model({**profile, **change}), change.get("batch", profile["batch"]))
+    steps = _interleaved_medians({name: lambda m=model, b=batch: m._gradient_step(b) for name, (model, batch) in models.items()},
+                                 repeats)
     default = steps[next(iter(variants))]
     return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
             "torch": th.__version__, "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1), "step_s": steps,
@@ -512,6 +537,7 @@ def main() -> None:
     parser.add_argument("--step-parts", action="store_true", help="only the replaced parts of a step against their old forms")
     parser.add_argument("--allocator", action="store_true", help="only glibc's default allocator against retain_freed_memory")
     parser.add_argument("--cadence", action="store_true", help="only the cheaper step forms (actor cadence, predicted share)")
+    parser.add_argument("--strides", action="store_true", help="only a second stride-2 convolution against CURL's strides")
     parser.add_argument("--allocator-child", choices=["default", "retained"], help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=15, help="gradient steps per round of --allocator")
     args = parser.parse_args()
@@ -527,6 +553,11 @@ def main() -> None:
     if args.cadence:
         result = bench_cadence(repeats)
         (OUT / "step_cadence.json").write_text(json.dumps(result, indent=1))
+        print(json.dumps(result, indent=1))
+        return
+    if args.strides:
+        result = bench_strides(repeats)
+        (OUT / "conv_strides.json").write_text(json.dumps(result, indent=1))
         print(json.dumps(result, indent=1))
         return
     if args.step_parts:

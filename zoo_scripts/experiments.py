@@ -127,6 +127,10 @@ SHARED_ABLATIONS = {
     # DrQ's averaging: the critic target over K = 2 crops of o_{t+1}, and with it the critic loss over M = 2 crops of o_t
     "drq-k2": {"hyper": {"target_augmentations": 2}},
     "drq-k2-m2": {"hyper": {"target_augmentations": 2, "critic_augmentations": 2}},
+    # a second stride-2 convolution: the three later convolutions do a quarter of the work (benchmarks/conv_strides.json)
+    "strides-2211": {"features": {"conv_strides": (2, 2, 1, 1)}},
+    # ... which pays for the paper's batch of 128 at the default's cost per step
+    "strides-2211-batch-128": {"hyper": {"batch_size": 128}, "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
     "fp32": {"hyper": {"bf16": False}},
 }

@@ -239,7 +239,7 @@ class RoboKoopPolicy(SACPolicy):
     :param net_arch: hidden layers of the Q networks (default [1024, 1024]; paper: hidden 1024).
     :param features_extractor_kwargs: encoder options, e.g. ``features_dim`` (2n, default 256 =
         128 complex modes), ``crop_size`` (84), ``frame_stack`` (3), ``num_layers`` (4),
-        ``num_filters`` (32), ``channels_last``.
+        ``num_filters`` (32), ``channels_last``, ``conv_strides`` (2, then 1s).
     :param dynamics: ``"spectral"`` (RoboKoop) or ``"dense"`` (To-KPM-like dense A, B).
     :param mu_init: ``"constant"`` or ``"learnable"`` real parts (spectral only).
     :param omega_init: ``"increasing"`` or ``"random"`` frequencies (spectral only).
