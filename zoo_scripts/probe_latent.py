@@ -1,0 +1,117 @@
+"""How much of the true physics state a trained pixel model's latents hold: a linear probe.
+
+    python zoo_scripts/probe_latent.py MODEL.zip [MODEL.zip ...] [--episodes 16] [--seed 0]
+
+Each model drives cartpole-swingup with its own stochastic policy (the states it trains on) while the
+script records the stacked frames and the physics state (cart position, cos and sin of the pole angle,
+cart and pole velocities). A ridge regression from a latent to each state variable is fitted on the
+first half of the episodes and scored (R^2) on the other half, for the critic's latent z (the encoder)
+and the LQR's latent y (the actor's own head), and for the same encoder at its initialisation (the
+random-feature floor). A latent that cannot linearly give the pole's angle and velocity leaves a linear
+controller, and a critic on top of it, little to work with: whether a plateau is the representation's
+or the RL's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.vec_env import VecTransposeImage
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from sb3_robokoop import RoboKoop
+from zoo_scripts import experiments
+
+STATE_NAMES = ["cart x", "cos angle", "sin angle", "cart velocity", "angular velocity"]
+#: Ridge strength relative to the mean eigenvalue of the standardised features' Gram matrix.
+RIDGE = 1e-3
+
+
+def cartpole_state(physics) -> np.ndarray:
+    (x, angle), (velocity, angular) = physics.data.qpos[:2], physics.data.qvel[:2]
+    return np.array([x, np.cos(angle), np.sin(angle), velocity, angular])
+
+
+def rollouts(model: RoboKoop, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Observations (N, C, H, W), states (N, 5) and episode indices (N,) of ``episodes`` stochastic episodes."""
+    size = model.observation_space.shape[-1]
+    env = VecTransposeImage(experiments.perturbed_env("cartpole-swingup", "none", None, size, seed=seed))
+    physics = env.venv.venv.envs[0].unwrapped.physics
+    observations, states, episode_of = [], [], []
+    for episode in range(episodes):
+        obs, done = env.reset(), False
+        while not done:
+            observations.append(obs[0])
+            states.append(cartpole_state(physics))
+            episode_of.append(episode)
+            action, _ = model.predict(obs, deterministic=False)
+            obs, _, dones, _ = env.step(action)
+            done = bool(dones[0])
+    env.close()
+    return np.stack(observations), np.stack(states), np.array(episode_of)
+
+
+def latents(model: RoboKoop, observations: np.ndarray, batch: int = 256) -> dict[str, np.ndarray]:
+    """The critic's latent z and the LQR's latent y of each observation (the encoder centre-crops)."""
+    policy, out = model.policy, {"z (encoder)": [], "y (actor head)": []}
+    policy.set_training_mode(False)
+    with th.no_grad():
+        for start in range(0, len(observations), batch):
+            obs = preprocess_obs(th.as_tensor(observations[start:start + batch]), policy.observation_space)
+            out["z (encoder)"].append(policy.encoder(obs).numpy())
+            out["y (actor head)"].append(policy.actor.koopman_latent(policy.encoder, obs).numpy())
+    return {name: np.concatenate(parts) for name, parts in out.items()}
+
+
+def probe_r2(features: np.ndarray, targets: np.ndarray, train: np.ndarray) -> np.ndarray:
+    """Held-out R^2 of a ridge regression of each target column on ``features`` (fitted on the ``train`` rows)."""
+    mean, std = features[train].mean(0), features[train].std(0) + 1e-8
+    x = (features - mean) / std
+    x = np.hstack([x, np.ones((len(x), 1))])
+    gram = x[train].T @ x[train]
+    weights = np.linalg.solve(gram + RIDGE * np.trace(gram) / len(gram) * np.eye(len(gram)), x[train].T @ targets[train])
+    residual = targets[~train] - x[~train] @ weights
+    total = targets[~train] - targets[~train].mean(0)
+    return 1.0 - (residual ** 2).sum(0) / (total ** 2).sum(0)
+
+
+def probe(path: Path, episodes: int, seed: int) -> dict:
+    model = RoboKoop.load(path, device="cpu")
+    observations, states, episode_of = rollouts(model, episodes, seed)
+    train = episode_of < episodes // 2
+    result = {"model": experiments._shown(path), "samples": len(states), "episodes": episodes, "r2": {}}
+    for name, values in latents(model, observations).items():
+        result["r2"][name] = dict(zip(STATE_NAMES, probe_r2(values, states, train).round(3).tolist()))
+    th.manual_seed(seed)
+    env = experiments.perturbed_env("cartpole-swingup", "none", None, model.observation_space.shape[-1], seed=seed)
+    fresh = RoboKoop("CnnPolicy", env, policy_kwargs=model.policy_kwargs, device="cpu", seed=seed, buffer_size=10)
+    result["r2"]["z at initialisation"] = dict(zip(STATE_NAMES, probe_r2(latents(fresh, observations)["z (encoder)"], states,
+                                                                         train).round(3).tolist()))
+    return result
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("models", nargs="+", type=Path)
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, help="write the results as JSON here")
+    args = parser.parse_args(argv)
+    results = [probe(path, args.episodes, args.seed) for path in args.models]
+    for result in results:
+        print(f"{result['model']} ({result['samples']} samples, held-out half of {result['episodes']} episodes)")
+        print("  " + "latent".ljust(22) + "".join(name.rjust(18) for name in STATE_NAMES))
+        for latent, scores in result["r2"].items():
+            print("  " + latent.ljust(22) + "".join(f"{scores[name]:18.3f}" for name in STATE_NAMES))
+    if args.out:
+        args.out.write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
