@@ -230,6 +230,26 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     assert f"| random actions | | | {random['mean']:.1f} ± {random['std']:.1f} | | | |" in report
 
 
+def test_a_run_of_one_variant_republishes_the_current_arms(tmp_path, monkeypatch):
+    """After ``ladder --variants drq-k2`` the ladder's JSON still holds ``robokoop`` (read from the run it is the same
+    as) and ``sac``, not only the variants found as folders or named on the command line."""
+    import argparse
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    for variant, value in [("per-loss-encoder", 5.0), ("sac", 4.0), ("drq-k2", 6.0)]:
+        folder = tmp_path / "runs" / "ladder" / variant / "seed0" / variant / "RoboKoop-cartpole-swingup-state-v0_1"
+        folder.mkdir(parents=True)
+        np.savez(folder / "evaluations.npz", timesteps=np.array([1250, 2500]), results=np.full((2, 10), value))
+    args = argparse.Namespace(env="cartpole-swingup", profile="state", env_steps=20_000, eval_every=10_000, eval_episodes=10,
+                              seeds=[0])
+    experiments.summarise("ladder", ["drq-k2"], args)
+    results = json.loads((tmp_path / "ladder_cartpole-swingup.json").read_text())["results"]
+    assert list(results)[:3] == ["robokoop", "sac", "drq-k2"]
+    assert (results["robokoop"]["final_mean"], results["sac"]["final_mean"], results["drq-k2"]["final_mean"]) == (5.0, 4.0, 6.0)
+
+
 def test_the_ablation_trains_only_its_own_arms():
     with pytest.raises(SystemExit):
         experiments.main(["init-ablation", "--variants", "robokoop"])

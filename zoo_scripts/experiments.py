@@ -436,9 +436,11 @@ def cmd_sample_efficiency(args, experiment="sample_efficiency", planned=None) ->
 
 
 def summarise(experiment: str, variants: list[str], args) -> None:
-    """Publish every run found under benchmarks/runs/<experiment>/ (planned variants first, then any others)."""
+    """Publish every run found under benchmarks/runs/<experiment>/ (the current arms and the planned variants first, then
+    any others): a run of one variant republishes them all."""
     found = sorted(p.name for p in (RUNS / experiment).glob("*") if p.is_dir() and p.name != "configs")
-    results = collect(experiment, variants + [v for v in found if v not in variants], args.seeds, args.env)
+    listed = list(dict.fromkeys([*CURRENT_ARMS.get(experiment, []), *variants]))
+    results = collect(experiment, listed + [v for v in found if v not in listed], args.seeds, args.env)
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
