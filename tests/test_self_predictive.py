@@ -94,8 +94,50 @@ def test_save_load_keeps_the_loss_modules_and_their_adam(tmp_path):
         assert th.equal(saved[key]["exp_avg"], restored[key]["exp_avg"])
 
 
+def test_self_predictive_head_lets_the_loss_step_the_actors_head_and_the_actor_step_reads_the_stepped_head():
+    """With ``self_predictive_head`` the loss's Adam holds the head too, and its first step moves every head
+    parameter by lr * g / (|g| + eps) for g the gradient of L_spr alone (Adam's first step by hand); the actor's
+    step then runs on the head as stepped (no stale graph), and learning goes on."""
+    lr = 1e-3
+    model = small_model(learning_starts=40, learning_rate=lr, policy_kwargs={**SPR_POLICY, "self_predictive_head": True})
+    model.learn(40)
+    policy = model.policy
+    head = list(policy.actor.koopman_head.parameters())
+    held = {id(p) for group in policy.self_predictive_optimizer.param_groups for p in group["params"]}
+    assert all(id(p) in held for p in head)
+    batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
+    encodings = model._encode(batch)
+    loss = model.aux_callback.losses(policy, encodings.latents, encodings.positives, batch.actions[:4], encodings.targets,
+                                     batch.mask[:4], self_predictive_inputs=encodings.self_predictive_inputs,
+                                     self_predictive_targets=encodings.self_predictive_targets)
+    grads = th.autograd.grad(loss["self_predictive_loss"], head, retain_graph=True)
+    before = [p.detach().clone() for p in head]
+    eps = policy.self_predictive_optimizer.defaults["eps"]
+    model._step_per_loss({f"train/{k}": v for k, v in loss.items()} | {"train/critic_loss": 0.0 * encodings.latents.sum()})
+    for p, p0, g in zip(head, before, grads, strict=True):
+        th.testing.assert_close(p.detach(), p0 - lr * g / (g.abs() + eps), rtol=0, atol=1e-6)
+    # the actor's gradient is taken on the head as stepped: by hand, the actor loss on the stepped head's latents
+    actor, critic = policy.actor, policy.critic
+    th.manual_seed(7)
+    latents = actor.koopman_head(encodings.actor_head_inputs)
+    actions, log_prob = actor.action_log_prob_from_features(latents, actor.lqr_gains())
+    q_pi = th.cat(critic.q_values(encodings.latents.detach(), actions), dim=1).min(dim=1, keepdim=True).values
+    expected = th.autograd.grad((model._entropy_coefficient() * log_prob.reshape(-1, 1) - q_pi).mean(), head)
+    seen = []
+    actor.optimizer.register_step_pre_hook(lambda *_: seen.append([p.grad.detach().clone() for p in head]))
+    th.manual_seed(7)
+    logs = model._actor_and_entropy_update(encodings)
+    assert np.isfinite(logs["train/actor_loss"])
+    for got, want in zip(seen[0], expected, strict=True):  # a graph built before the step (fused Adam does not bump
+        th.testing.assert_close(got, want, rtol=1e-4, atol=1e-6)  # version counters) would mix old and new weights
+    model.learn(30, reset_num_timesteps=False)
+    assert model._n_updates > 20
+
+
 @pytest.mark.parametrize("options,message", [
     ({"self_predictive": "yes"}, "self_predictive must be True or False"),
+    ({"self_predictive_head": True}, "self_predictive_head=True needs self_predictive=True"),
+    ({"self_predictive": True, "self_predictive_head": 1}, "self_predictive_head must be True or False"),
     ({"self_predictive": True, "actor_features": "shared"}, "self_predictive=True needs an actor head"),
     ({"self_predictive": True, "encoder_updates": "joint"}, "encoder_updates='per_loss'"),
 ])

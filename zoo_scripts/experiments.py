@@ -124,6 +124,9 @@ SHARED_ABLATIONS = {
     "latent-256-dt-1-32": {"features": {"features_dim": 256}, "policy": {"dt_init": 1 / 32}},
     # SPR's form of the latent prediction: the Koopman rollout trains the encoder against EMA targets, by a cosine
     "self-predictive": {"policy": {"self_predictive": True}},
+    # ... stepping the actor's head too: the LQR's latent held the pole's angular velocity with a linear R^2 of 0.12
+    # (probe_latent.py, self-predictive seed 0 at 80k; the encoder's latent 0.28, a 5-NN readout of it 0.79)
+    "self-predictive-head": {"policy": {"self_predictive": True, "self_predictive_head": True}},
     # DrQ's averaging: the critic target over K = 2 crops of o_{t+1}, and with it the critic loss over M = 2 crops of o_t
     "drq-k2": {"hyper": {"target_augmentations": 2}},
     "drq-k2-m2": {"hyper": {"target_augmentations": 2, "critic_augmentations": 2}},

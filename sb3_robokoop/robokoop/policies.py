@@ -280,6 +280,9 @@ class RoboKoopPolicy(SACPolicy):
         error to an EMA encoder and head's latents of the later frames, through a projection and a
         predictor of its own; it steps the encoder with its own Adam. Needs an actor head and
         ``encoder_updates="per_loss"``. Default False.
+    :param self_predictive_head: let the SPR-form loss step the actor's head too (its Adam then holds the
+        head beside the encoder), so that the latent the LQR acts on is itself shaped to be linearly
+        predictable; by default the head is the actor loss's alone. Needs ``self_predictive=True``.
     :param exploration_std: ``"constant"`` (default): a learnable log-std per action dimension;
         ``"latent"``: a linear map of the actor's latent (state-dependent, as CURL's and SB3's actors),
         starting at ``log_std_init`` everywhere.
@@ -324,6 +327,7 @@ class RoboKoopPolicy(SACPolicy):
         encoder_updates: str = "per_loss",
         prediction_trains_encoder: bool = False,
         self_predictive: bool = False,
+        self_predictive_head: bool = False,
         exploration_std: str = "constant",
         weight_init: str = "default",
         augmentation_noise: float = 0.01,
@@ -346,6 +350,10 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"prediction_trains_encoder must be True or False, got {prediction_trains_encoder!r}")
         if not isinstance(self_predictive, bool):
             raise ValueError(f"self_predictive must be True or False, got {self_predictive!r}")
+        if not isinstance(self_predictive_head, bool):
+            raise ValueError(f"self_predictive_head must be True or False, got {self_predictive_head!r}")
+        if self_predictive_head and not self_predictive:
+            raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
         if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
             raise ValueError("self_predictive=True needs an actor head (actor_features 'own_head' or 'latent_head') and "
                              f"encoder_updates='per_loss'; got actor_features={actor_features!r}, "
@@ -363,7 +371,7 @@ class RoboKoopPolicy(SACPolicy):
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
                                     actor_features=actor_features, koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
-                                    self_predictive=self_predictive,
+                                    self_predictive=self_predictive, self_predictive_head=self_predictive_head,
                                     exploration_std=exploration_std, weight_init=weight_init,
                                     augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
@@ -437,8 +445,9 @@ class RoboKoopPolicy(SACPolicy):
         self.self_predictive, self.self_predictive_optimizer = None, None
         if opts["self_predictive"]:
             self.self_predictive = SelfPredictiveHead(self.actor.koopman_head, features_dim).to(self.device)
+            head_params = list(self.actor.koopman_head.parameters()) if opts["self_predictive_head"] else []
             self.self_predictive_optimizer = self.optimizer_class(
-                encoder_params + self.self_predictive.trainable_parameters(), lr=encoder_lr, **optimizer_kwargs)
+                encoder_params + head_params + self.self_predictive.trainable_parameters(), lr=encoder_lr, **optimizer_kwargs)
 
     def _make_actor_head(self, actor_features: str) -> nn.Module | None:
         """The actor's own Linear + LayerNorm: on the trunk (``own_head``), on the latent (``latent_head``), or none."""

@@ -88,7 +88,8 @@ class Encodings(NamedTuple):
     ``critic_latents`` M crops of o_t (M B rows with grad, ``latents`` its first B). The head is
     run once per step, inside the encodings' one bf16 autocast region (each region casts its
     weights, 5M at 64 px, anew); the critic step leaves it unchanged, so it is still current
-    when the actor step uses it.
+    when the actor step uses it, except where the SPR-form loss steps the head too
+    (``self_predictive_head``): the actor step then runs the head again on ``actor_head_inputs``.
     """
 
     latents: th.Tensor
@@ -101,6 +102,7 @@ class Encodings(NamedTuple):
     self_predictive_inputs: th.Tensor | None = None
     self_predictive_targets: th.Tensor | None = None
     critic_latents: th.Tensor | None = None
+    actor_head_inputs: th.Tensor | None = None
 
 
 def _iter_callbacks(callback: BaseCallback):
@@ -492,7 +494,7 @@ class RoboKoop(SAC):
                              critic_latents=critic_latents)
         spr_targets = self._prediction_targets(spr_keys, n_pred if one_step else 0, n_pred, one_step) if spr is not None else None
         return Encodings(latents, positives, next_latents, targets, actor_latents, next_koopman, prediction_inputs,
-                         start if spr is not None else None, spr_targets, critic_latents)
+                         start if spr is not None else None, spr_targets, critic_latents, head_input.detach())
 
     @staticmethod
     def _prediction_targets(keys: th.Tensor, first: int, n_pred: int, one_step: bool) -> th.Tensor:
@@ -638,6 +640,9 @@ class RoboKoop(SAC):
         actor, critic = self.policy.actor, self.policy.critic
         critic_latents = encodings.latents.detach().float()
         latents = critic_latents if encodings.actor_latents is None else encodings.actor_latents
+        if self.policy.koopman_options["self_predictive_head"]:  # the SPR step has moved the head since the encodings
+            with self._autocast():
+                latents = actor.koopman_head(encodings.actor_head_inputs).float()
         gains = actor.lqr_gains(goal)
         actions, log_prob = actor.action_log_prob_from_features(latents, gains)
         log_prob = log_prob.reshape(-1, 1)
