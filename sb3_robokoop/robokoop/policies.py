@@ -346,12 +346,10 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"exploration_std must be one of {EXPLORATION_STDS}, got {exploration_std!r}")
         if weight_init not in WEIGHT_INITS:
             raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
-        if not isinstance(prediction_trains_encoder, bool):
-            raise ValueError(f"prediction_trains_encoder must be True or False, got {prediction_trains_encoder!r}")
-        if not isinstance(self_predictive, bool):
-            raise ValueError(f"self_predictive must be True or False, got {self_predictive!r}")
-        if not isinstance(self_predictive_head, bool):
-            raise ValueError(f"self_predictive_head must be True or False, got {self_predictive_head!r}")
+        for name, flag in (("prediction_trains_encoder", prediction_trains_encoder), ("self_predictive", self_predictive),
+                           ("self_predictive_head", self_predictive_head)):
+            if not isinstance(flag, bool):
+                raise ValueError(f"{name} must be True or False, got {flag!r}")
         if self_predictive_head and not self_predictive:
             raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
         if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
