@@ -334,18 +334,13 @@ class RoboKoopPolicy(SACPolicy):
     ) -> None:
         if use_sde:
             raise ValueError("use_sde=True is not supported by RoboKoop: exploration noise is a learnable diagonal std")
-        if dynamics not in DYNAMICS:
-            raise ValueError(f"dynamics must be one of {DYNAMICS}, got {dynamics!r}")
-        if controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
-        if actor_features not in ACTOR_FEATURES:
-            raise ValueError(f"actor_features must be one of {ACTOR_FEATURES}, got {actor_features!r}")
-        if encoder_updates not in ENCODER_UPDATES:
-            raise ValueError(f"encoder_updates must be one of {ENCODER_UPDATES}, got {encoder_updates!r}")
-        if exploration_std not in EXPLORATION_STDS:
-            raise ValueError(f"exploration_std must be one of {EXPLORATION_STDS}, got {exploration_std!r}")
-        if weight_init not in WEIGHT_INITS:
-            raise ValueError(f"weight_init must be one of {WEIGHT_INITS}, got {weight_init!r}")
+        for name, value, allowed in (("dynamics", dynamics, DYNAMICS), ("controller", controller, CONTROLLERS),
+                                     ("actor_features", actor_features, ACTOR_FEATURES),
+                                     ("encoder_updates", encoder_updates, ENCODER_UPDATES),
+                                     ("exploration_std", exploration_std, EXPLORATION_STDS),
+                                     ("weight_init", weight_init, WEIGHT_INITS)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
         for name, flag in (("prediction_trains_encoder", prediction_trains_encoder), ("self_predictive", self_predictive),
                            ("self_predictive_head", self_predictive_head)):
             if not isinstance(flag, bool):
