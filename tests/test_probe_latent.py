@@ -26,3 +26,14 @@ def test_cartpole_state_reads_position_angle_and_velocities():
         data = Data()
 
     np.testing.assert_allclose(cartpole_state(Physics()), [0.5, np.sqrt(3) / 2, 0.5, -1.0, 2.0])
+
+
+def test_label_names_the_variant_seed_and_budget_of_a_run_model(tmp_path):
+    from types import SimpleNamespace
+
+    from zoo_scripts.probe_latent import label
+
+    model = SimpleNamespace(num_timesteps=10_000)  # agent steps; cartpole repeats each action 8 times
+    inside = tmp_path / "benchmarks" / "runs" / "sample_efficiency" / "self-predictive" / "seed1" / "checkpoints" / "step.zip"
+    assert label(inside, model) == "self-predictive seed 1, 80k env steps"
+    assert label(tmp_path / "model.zip", model) == "model.zip, 80k env steps"

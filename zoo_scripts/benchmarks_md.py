@@ -185,16 +185,36 @@ def compute_section() -> str:
                          f"{data.get('load_1min', 'not recorded')} | "
                          + " | ".join(f"{data['step_s'][s]:.3f}" for s in _PRECISION_SETTINGS) + " |")
         parts.append("\n".join(lines) + "\n")
-    cadence = BENCH / "step_cadence.json"
-    if cadence.exists():
-        data = json.loads(cadence.read_text())
-        lines = ["## Cheaper step forms (`python zoo_scripts/benchmark_compute.py --cadence`)", "",
+    for file, title, flag in (("step_cadence.json", "Cheaper step forms", "--cadence"),
+                              ("conv_strides.json", "Encoder strides and batch", "--strides")):
+        if not (BENCH / file).exists():
+            continue
+        data = json.loads((BENCH / file).read_text())
+        lines = [f"## {title} (`python zoo_scripts/benchmark_compute.py {flag}`)", "",
                  f"The CPU profile's gradient step on {data['cpu']} (native bf16: {data['native_bf16']}; "
                  f"{data['torch_threads']} threads, load {data.get('load_1min')}), seconds per step, interleaved medians.", "",
                  "| form | step (s) | ratio to the default |", "| --- | --- | --- |"]
         lines += [f"| {name} | {step:.3f} | {data['ratio_to_default'][name]:.2f} |" for name, step in data["step_s"].items()]
         parts.append("\n".join(lines) + "\n")
     return "\n".join(parts)
+
+
+def probe_section() -> str:
+    """What the latents hold: the linear probe's held-out R^2 per model (``probe_latent.py --out``)."""
+    path = BENCH / "latent_probe.json"
+    if not path.exists():
+        return ""
+    results = json.loads(path.read_text())
+    names = list(results[0]["r2"][next(iter(results[0]["r2"]))])
+    lines = ["## What the latents hold (`python zoo_scripts/probe_latent.py`)", "",
+             "Held-out R^2 of a ridge regression from each latent to cartpole's physics state, over the second half of "
+             f"{results[0]['episodes']} episodes driven by each model's own stochastic policy (the first half fits it). "
+             "The LQR acts linearly on y: what y does not hold linearly, the controller cannot use.", "",
+             "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
+    for result in results:
+        for latent, scores in result["r2"].items():
+            lines.append(f"| {result['label']} | {latent} | " + " | ".join(f"{scores[n]:.2f}" for n in names) + " |")
+    return "\n".join(lines) + "\n"
 
 
 _PRECISION_SETTINGS = ("fp32, channels_last off", "fp32, channels_last on", "bf16, channels_last off", "bf16, channels_last on")
@@ -282,7 +302,7 @@ def write_benchmarks_md() -> None:
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder)]
     commands = report_commands()
     parts += [experiment_section(name, data, commands, describe_variant) for name, data in experiments.items()]
-    parts += [compute_section(), eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
+    parts += [probe_section(), compute_section(), eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
               provenance_section(experiments)]
     (ROOT / "BENCHMARKS.md").write_text("\n".join(part for part in parts if part))
 

@@ -81,11 +81,22 @@ def probe_r2(features: np.ndarray, targets: np.ndarray, train: np.ndarray) -> np
     return 1.0 - (residual ** 2).sum(0) / (total ** 2).sum(0)
 
 
+def label(path: Path, model: RoboKoop) -> str:
+    """``<variant> seed <k>, <N>k env steps`` for a model inside benchmarks/runs, else the file's name."""
+    steps = f"{model.num_timesteps * experiments.ACTION_REPEAT['cartpole-swingup'] // 1000}k env steps"
+    parts = path.resolve().parts
+    if "runs" in parts and len(parts) > parts.index("runs") + 3 and parts[parts.index("runs") + 3].startswith("seed"):
+        variant, seed = parts[parts.index("runs") + 2], parts[parts.index("runs") + 3][len("seed"):]
+        return f"{variant} seed {seed}, {steps}"
+    return f"{path.name}, {steps}"
+
+
 def probe(path: Path, episodes: int, seed: int) -> dict:
     model = RoboKoop.load(path, device="cpu")
     observations, states, episode_of = rollouts(model, episodes, seed)
     train = episode_of < episodes // 2
-    result = {"model": experiments._shown(path), "samples": len(states), "episodes": episodes, "r2": {}}
+    result = {"model": experiments._shown(path), "label": label(path, model), "samples": len(states), "episodes": episodes,
+              "r2": {}}
     for name, values in latents(model, observations).items():
         result["r2"][name] = dict(zip(STATE_NAMES, probe_r2(values, states, train).round(3).tolist()))
     th.manual_seed(seed)
