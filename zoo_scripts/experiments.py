@@ -155,8 +155,8 @@ CPU_LATENT_256 = {*JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *LATENT_256_
 CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder": ["robokoop", "sac"],
                 "init_ablation": list(INIT_VARIANTS)}
 #: The few ablations drawn beside the default in each experiment's second figure.
-ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "batch-128", "self-predictive", "per-loss-encoder", "orthogonal-init"],
-                    "ladder": ["robokoop", "self-predictive", "prediction-to-encoder", "shared-latent"]}
+ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "batch-128", "self-predictive", "strides-2211", "strides-2211-batch-128"],
+                    "ladder": ["robokoop", "self-predictive", "self-predictive-head", "drq-k2", "prediction-to-encoder"]}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),

@@ -1,6 +1,6 @@
 """How much of the true physics state a trained pixel model's latents hold: a linear probe.
 
-    python zoo_scripts/probe_latent.py MODEL.zip [MODEL.zip ...] [--episodes 16] [--seed 0]
+    python zoo_scripts/probe_latent.py MODEL.zip [MODEL.zip ...] [--episodes 16] [--seed 0] [--out benchmarks/latent_probe.json]
 
 Each model drives cartpole-swingup with its own stochastic policy (the states it trains on) while the
 script records the stacked frames and the physics state (cart position, cos and sin of the pole angle,
@@ -112,7 +112,7 @@ def main(argv=None) -> None:
     parser.add_argument("models", nargs="+", type=Path)
     parser.add_argument("--episodes", type=int, default=16)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, help="write the results as JSON here")
+    parser.add_argument("--out", type=Path, help="add the results to this JSON file (a model probed again replaces its entry)")
     args = parser.parse_args(argv)
     results = [probe(path, args.episodes, args.seed) for path in args.models]
     for result in results:
@@ -121,7 +121,9 @@ def main(argv=None) -> None:
         for latent, scores in result["r2"].items():
             print("  " + latent.ljust(22) + "".join(f"{scores[name]:18.3f}" for name in STATE_NAMES))
     if args.out:
-        args.out.write_text(json.dumps(results, indent=1))
+        kept = json.loads(args.out.read_text()) if args.out.exists() else []
+        probed = {result["model"] for result in results}
+        args.out.write_text(json.dumps([r for r in kept if r["model"] not in probed] + results, indent=1))
 
 
 if __name__ == "__main__":
