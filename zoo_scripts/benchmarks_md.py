@@ -33,8 +33,14 @@ OPEN_QUESTIONS = """## Open questions
   the 3-seed mean from 376 to 499, but on one seed (803) while two stayed at the default's level; more
   seeds decide it. The paper's 84 px crop has not been run to 100k on this hardware.
 - RoboKoop and contrastive-only are level over the curve with the defaults, where the prediction loss
-  trains only the dynamics. The SPR-form latent loss (`self_predictive=True`) is the route by which
-  the Koopman loss shapes the encoder; its pixel runs decide whether it gives RoboKoop an edge.
+  trains only the dynamics. The SPR-form latent loss (`self_predictive=True`) trains the encoder but
+  was level too on two pixel seeds (curve mean 231.8 against 231.7). The linear probe ties the
+  returns to what the latents hold: the seed that reached 487 holds the pole's angular velocity
+  linearly (R^2 0.67), the one at 286 does not (-0.10). Whether the loss on the actor's head too
+  (`self_predictive_head=True`) makes the LQR's latent hold it is the open measurement.
+- The CPU profile's default was measured in bf16 on an Intel Xeon; runs on CPUs without native bf16
+  (AMD EPYC, AVX2) run it in fp32, so their variants stand beside a baseline of the other precision
+  until the `fp32` variant has run there.
 - With mu fixed at -0.2, the learned modes end on the unit circle (max |lambda| 0.993-0.996): the
   spectrum cannot contract, where the dense model and the learnable-mu arm learned contracting modes.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
