@@ -126,23 +126,6 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
         self.net = nn.Sequential(nn.Linear(n_in, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
                                  nn.Linear(hidden_dim, features_dim), nn.LayerNorm(features_dim))
 
-    @staticmethod
-    def _check_strides(conv_strides, num_layers: int, crop_size: int) -> tuple[int, ...]:
-        """``conv_strides`` as a tuple of ``num_layers`` positive ints that leave a feature map of at least 1 x 1."""
-        if conv_strides is None:
-            return (2,) + (1,) * (num_layers - 1)
-        strides = tuple(conv_strides)
-        if len(strides) != num_layers or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in strides):
-            raise ValueError(f"conv_strides must be {num_layers} positive integers (one per layer, num_layers={num_layers}), "
-                             f"got {conv_strides!r}")
-        size = crop_size
-        for stride in strides:
-            size = (size - 3) // stride + 1
-        if size < 1:
-            raise ValueError(f"conv_strides={strides} leave no feature map of a {crop_size} px crop; allowed: strides whose "
-                             f"3x3 convolutions keep at least one pixel")
-        return strides
-
     @property
     def output_layer(self) -> nn.Linear:
         """The linear layer before the LayerNorm, where the diagnostics measure each loss's gradient."""

@@ -6,6 +6,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
@@ -38,6 +39,20 @@ def small_model(env=None, seed=0, **kwargs):
     options = dict(learning_starts=50, batch_size=16, buffer_size=1000, policy_kwargs=SMALL_POLICY, seed=seed, device="cpu")
     options.update(kwargs)
     return RoboKoop("CnnPolicy", env if env is not None else pixel_env(seed), **options)
+
+
+def target_and_soft_values(model, encodings, returns, seed: int = 3):
+    """The model's critic target for ``returns`` and, by hand with the same sampled u' (the same seed), each row's
+    soft value min(Q1', Q2') - alpha log pi(u') of ``encodings.next_latents`` (NumPy)."""
+    th.manual_seed(seed)
+    target = model._critic_target(encodings, returns)
+    th.manual_seed(seed)
+    with th.no_grad():
+        actor = model.policy.actor
+        u, logp = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains())
+        q1, q2 = (q.squeeze(1).numpy() for q in model.policy.critic_target.q_values(encodings.next_latents, u))
+    alpha = float(th.exp(model.log_ent_coef.detach()))
+    return target, np.minimum(q1, q2) - alpha * logp.numpy().ravel()
 
 
 def episode_returns(policy, env, seeds):

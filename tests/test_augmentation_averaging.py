@@ -10,7 +10,7 @@ import torch.nn.functional as F
 
 from sb3_robokoop import RoboKoop
 from sb3_robokoop.returns import n_step_returns
-from tests.helpers import small_model
+from tests.helpers import small_model, target_and_soft_values
 
 CROP = 28  # SMALL_POLICY's crop of LinearPointMass's 32 px frames: 5 x 5 offsets
 
@@ -62,15 +62,7 @@ def test_target_averages_the_soft_value_over_k_independent_crops_of_the_next_fra
     assert encodings.latents.shape[0] == 8 and encodings.positives.shape[0] == 8
 
     returns = n_step_returns(batch.step_rewards, batch.step_dones, batch.mask, model.gamma, model.n_step)
-    th.manual_seed(3)
-    target = model._critic_target(encodings, returns)
-    th.manual_seed(3)
-    with th.no_grad():
-        actor = model.policy.actor
-        u, logp = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains())
-        q1, q2 = (q.squeeze(1).numpy() for q in model.policy.critic_target.q_values(encodings.next_latents, u))
-    alpha = float(th.exp(model.log_ent_coef.detach()))
-    soft = np.minimum(q1, q2) - alpha * logp.numpy().ravel()
+    target, soft = target_and_soft_values(model, encodings, returns)
     expected = returns.returns.numpy().ravel() + returns.discounts.numpy().ravel() * (soft[:8] + soft[8:]) / 2
     np.testing.assert_allclose(target.numpy().ravel(), expected, rtol=1e-5, atol=1e-5)
     assert not np.allclose(soft[:8], soft[8:])  # the two crops' values differ, so the mean is not either one

@@ -16,7 +16,7 @@ from sb3_robokoop import RoboKoop
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
 from sb3_robokoop.envs import LinearPointMass
 from sb3_robokoop.returns import NStepReturns
-from tests.helpers import ACTION_ROUNDING, SMALL_POLICY, pixel_env, small_model
+from tests.helpers import ACTION_ROUNDING, SMALL_POLICY, pixel_env, small_model, target_and_soft_values
 
 
 def test_learn_logs_every_loss_and_koopman_diagnostic():
@@ -154,20 +154,12 @@ def test_critic_target_bootstraps_except_at_terminations():
     encodings = model._encode(batch)
     dones = th.tensor([[1.0], [0.0]] * 4)
     returns = NStepReturns(th.arange(8.0).reshape(8, 1), 0.99 * (1 - dones), th.ones(8, dtype=th.long))
-    th.manual_seed(3)
-    target = model._critic_target(encodings, returns)
-    th.manual_seed(3)
-    with th.no_grad():
-        actor = model.policy.actor
-        u, logp = actor.action_log_prob_from_features(encodings.next_koopman, actor.lqr_gains())
-        q1, q2 = (q.squeeze(1) for q in model.policy.critic_target.q_values(encodings.next_latents, u))
-    alpha = float(th.exp(model.log_ent_coef))
+    target, soft = target_and_soft_values(model, encodings, returns)
     for i in range(8):
         if i % 2 == 0:  # terminal: the reward alone
             assert target[i, 0].item() == float(i)
         else:
-            bootstrap = min(q1[i].item(), q2[i].item()) - alpha * logp[i].item()
-            assert target[i, 0].item() == pytest.approx(i + 0.99 * bootstrap, rel=1e-5, abs=1e-5)
+            assert target[i, 0].item() == pytest.approx(i + 0.99 * soft[i], rel=1e-5, abs=1e-5)
 
 
 def test_target_networks_are_exponential_moving_averages():
