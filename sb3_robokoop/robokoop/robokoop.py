@@ -440,9 +440,11 @@ class RoboKoop(SAC):
         batch_size = observations.shape[0]
         n_pred = self.prediction_batch_size(batch_size)
         dtype = th.bfloat16 if self.use_bf16 else th.float32
-        # M crops of o_t (``critic_augmentations``): the first B rows serve every loss, the others the critic only
-        query_input = self.policy.augment(observations[:, 0].repeat(self.critic_augmentations, *(1,) * (observations.ndim - 2)),
-                                          dtype)
+        # M crops of o_t (``critic_augmentations``): the first B rows serve every loss, the others the critic only; the
+        # frames are repeated as a view (copied only for M > 1), the crop copies them once anyway
+        current = observations[:, 0]
+        repeated = current.expand(self.critic_augmentations, *current.shape).reshape(-1, *current.shape[1:])
+        query_input = self.policy.augment(repeated, dtype)
         one_step = bootstrap_index is None or bool((bootstrap_index == 1).all())
         if one_step:
             bootstrap, later = observations[:, 1], observations[:n_pred, 2:]
