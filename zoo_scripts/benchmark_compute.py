@@ -251,6 +251,19 @@ def bench_allocator(repeats: int, steps: int = 15) -> dict:
             "wall_ratio (retained / default)": retained["wall_s"] / default["wall_s"]}
 
 
+def _step_report(steps: dict[str, float], repeats: int, **extra) -> dict:
+    """Seconds per step of each form with the machine they ran on (CPU, bf16 support, threads, torch, load)."""
+    native, why = cpu_has_native_bf16()
+    return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
+            "torch": th.__version__, **extra, "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1), "step_s": steps}
+
+
+def _against_default(steps: dict[str, float], repeats: int) -> dict:
+    """``_step_report`` with each form's ratio to the first one (the default)."""
+    default = next(iter(steps.values()))
+    return {**_step_report(steps, repeats), "ratio_to_default": {name: value / default for name, value in steps.items()}}
+
+
 def bench_precision(repeats: int) -> dict:
     """The CPU profile's RoboKoop step in fp32 / bf16 x channels_last off / on, interleaved, medians."""
     profile, models = CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], {}
@@ -262,10 +275,7 @@ def bench_precision(repeats: int) -> dict:
     # interleaved, so load on a shared machine falls on every setting alike
     steps = _interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"]) for name, model in models.items()},
                                  repeats)
-    native, why = cpu_has_native_bf16()
-    return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
-            "torch": th.__version__, "date": str(date.today()), "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1),
-            "step_s": steps, "fastest": min(steps, key=steps.get)}
+    return {**_step_report(steps, repeats, date=str(date.today())), "fastest": min(steps, key=steps.get)}
 
 
 def bench_cadence(repeats: int) -> dict:
@@ -273,8 +283,7 @@ def bench_cadence(repeats: int) -> dict:
     temperature every second step (CURL's cadence, ``actor_update_freq=2``) and the prediction loss on an eighth of
     the batch instead of a quarter. bf16 as the profile's ``auto`` resolves it on this CPU. Seconds per gradient step,
     the mean of two consecutive steps (one with and one without the actor at cadence 2)."""
-    native, why = cpu_has_native_bf16()
-    profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=native)
+    profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=cpu_has_native_bf16()[0])
     variants = {"default (actor every step, 1/4 of the batch predicted)": {},
                 "actor and temperature every 2nd step": {"actor_update_freq": 2},
                 "1/8 of the batch predicted": {"fraction": 0.125}}
@@ -290,18 +299,14 @@ def bench_cadence(repeats: int) -> dict:
         model._gradient_step(profile["batch"])
         return (time.perf_counter() - start) / 2
 
-    steps = _interleaved_medians({name: lambda m=model: two_steps(m) for name, model in models.items()}, repeats)
-    default = steps[next(iter(variants))]
-    return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
-            "torch": th.__version__, "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1), "step_s": steps,
-            "ratio_to_default": {name: value / default for name, value in steps.items()}}
+    return _against_default(_interleaved_medians({name: lambda m=model: two_steps(m) for name, model in models.items()},
+                                                 repeats), repeats)
 
 
 def bench_strides(repeats: int) -> dict:
     """The CPU profile's step (bf16 as ``auto`` resolves it here) with CURL's strides and with a second stride-2
     convolution, at batch 64 and 128, interleaved; seconds per gradient step and the ratio to the default."""
-    native, why = cpu_has_native_bf16()
-    profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=native)
+    profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=cpu_has_native_bf16()[0])
     variants = {"default (strides 2, 1, 1, 1; batch 64)": {},
                 "strides 2, 2, 1, 1; batch 64": {"strides": (2, 2, 1, 1)},
                 "strides 2, 1, 1, 1; batch 128": {"batch": 128},
@@ -310,12 +315,8 @@ def bench_strides(repeats: int) -> dict:
     for name, change in variants.items():
         th.manual_seed(0)
         models[name] = (robokoop_model({**profile, **change}), change.get("batch", profile["batch"]))
-    steps = _interleaved_medians({name: lambda m=model, b=batch: m._gradient_step(b) for name, (model, batch) in models.items()},
-                                 repeats)
-    default = steps[next(iter(variants))]
-    return {"cpu": cpu_model_name(), "native_bf16": native, "bf16_evidence": why, "torch_threads": th.get_num_threads(),
-            "torch": th.__version__, "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1), "step_s": steps,
-            "ratio_to_default": {name: value / default for name, value in steps.items()}}
+    return _against_default(_interleaved_medians({name: lambda m=model, b=batch: m._gradient_step(b)
+                                                  for name, (model, batch) in models.items()}, repeats), repeats)
 
 
 def bench_gradient_steps(repeats: int) -> dict:
