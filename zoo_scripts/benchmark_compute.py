@@ -26,7 +26,7 @@
 8. cheaper forms of the CPU profile's step against the default, interleaved: the actor and the
    temperature every second step, and the prediction loss on an eighth of the batch;
 9. the CPU profile's step with a second stride-2 convolution (``conv_strides=(2, 2, 1, 1)``) against
-   CURL's strides, at batch 64 and 128, interleaved: what a cheaper encoder pays for.
+   CURL's strides, at batch 64 and 128, and at the paper's 84 px crop, interleaved: what a cheaper encoder pays for.
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
@@ -310,7 +310,8 @@ def bench_strides(repeats: int) -> dict:
     variants = {"default (strides 2, 1, 1, 1; batch 64)": {},
                 "strides 2, 2, 1, 1; batch 64": {"strides": (2, 2, 1, 1)},
                 "strides 2, 1, 1, 1; batch 128": {"batch": 128},
-                "strides 2, 2, 1, 1; batch 128": {"strides": (2, 2, 1, 1), "batch": 128}}
+                "strides 2, 2, 1, 1; batch 128": {"strides": (2, 2, 1, 1), "batch": 128},
+                "strides 2, 2, 1, 1; batch 128; 92 -> 84 px": {"strides": (2, 2, 1, 1), "batch": 128, "size": 92, "crop": 84}}
     models = {}
     for name, change in variants.items():
         th.manual_seed(0)

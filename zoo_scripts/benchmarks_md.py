@@ -297,6 +297,31 @@ def targets_section(pixels: dict | None, ladder: dict | None) -> str:
             lines.append(f"| pixels: RoboKoop above contrastive-only in the curve mean, by more than one standard error, 5 seeds | "
                          f"{row['curve_mean']:.1f} vs {contrastive['curve_mean']:.1f} ({gap:+.1f}; {len(row['seeds'])} and "
                          f"{len(contrastive['seeds'])} seeds) | {'missed' if gap <= 0 else 'not yet decided'} |")
+    for record in _make_train_records():
+        lines.append(f"| a fresh clone's `make train` alone <= 60 min ({record['cpu']}, native bf16 {record['native_bf16']}) | "
+                     f"{record['train_min']:.1f} min | {'met' if record['train_min'] <= 60 else 'missed'} |")
+    return "\n".join(lines) + "\n"
+
+
+def _make_train_records() -> list[dict]:
+    path = BENCH / "make_train.json"
+    return json.loads(path.read_text()) if path.exists() else []
+
+
+def make_train_section() -> str:
+    """Each timed `make train` of a fresh clone (``time_make_train.py``): the machine, the wall time and the curve."""
+    records = _make_train_records()
+    if not records:
+        return ""
+    lines = ["## `make train` (`python zoo_scripts/time_make_train.py`)", "",
+             "A fresh clone's `make train`, alone on the machine: the CPU profile on pixel cartpole-swingup, 100k env steps, "
+             "5 evaluation episodes every 10k (the seed is the zoo's random one).", "",
+             "| CPU | cores | native bf16 | commit | load | setup (s) | train (min) | evaluations every 10k | final | curve mean |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in records:
+        curve = "/".join(f"{e['mean']:.0f}" for e in r["evaluations"])
+        lines.append(f"| {r['cpu']} | {r['cores']} | {r['native_bf16']} | {r['commit']} | {r['load_1min_at_start']} | "
+                     f"{r['setup_s']} | {r['train_min']:.1f} | {curve} | {r['final']:.1f} | {r['curve_mean']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -308,8 +333,8 @@ def write_benchmarks_md() -> None:
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder)]
     commands = report_commands()
     parts += [experiment_section(name, data, commands, describe_variant) for name, data in experiments.items()]
-    parts += [probe_section(), compute_section(), eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
-              provenance_section(experiments)]
+    parts += [probe_section(), make_train_section(), compute_section(), eigenspectrum_section(), robustness_section(),
+              retargeting_section(), OPEN_QUESTIONS, provenance_section(experiments)]
     (ROOT / "BENCHMARKS.md").write_text("\n".join(part for part in parts if part))
 
 
