@@ -26,7 +26,8 @@
 8. cheaper forms of the CPU profile's step against the default, interleaved: the actor and the
    temperature every second step, and the prediction loss on an eighth of the batch;
 9. the CPU profile's step with a second stride-2 convolution (``conv_strides=(2, 2, 1, 1)``) against
-   CURL's strides, at batch 64 and 128, and at the paper's 84 px crop, interleaved: what a cheaper encoder pays for.
+   CURL's strides, at batch 64 and 128, with DrQ's K = M = 2 crops and at the paper's 84 px crop, interleaved: what a
+   cheaper encoder pays for.
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
@@ -96,6 +97,7 @@ def pixel_env(size: int, seed: int = 0):
 def robokoop_model(cfg: dict, controller: str = "lqr") -> RoboKoop:
     model = RoboKoop("CnnPolicy", pixel_env(cfg["size"]), batch_size=cfg["batch"], learning_starts=cfg["batch"] + 10,
                      buffer_size=2000, bf16=cfg["bf16"], prediction_batch_fraction=cfg["fraction"], device="cpu", seed=0,
+                     target_augmentations=cfg.get("augmentations", 1), critic_augmentations=cfg.get("augmentations", 1),
                      policy_kwargs=dict(controller=controller,
                                         features_extractor_kwargs=dict(crop_size=cfg["crop"], channels_last=cfg["channels_last"],
                                                                        features_dim=cfg["features"],
@@ -310,6 +312,7 @@ def bench_strides(repeats: int) -> dict:
     variants = {"default (strides 2, 1, 1, 1; batch 64)": {},
                 "strides 2, 2, 1, 1; batch 64": {"strides": (2, 2, 1, 1)},
                 "strides 2, 1, 1, 1; batch 128": {"batch": 128},
+                "strides 2, 2, 1, 1; batch 64; K = M = 2 crops": {"strides": (2, 2, 1, 1), "augmentations": 2},
                 "strides 2, 2, 1, 1; batch 128": {"strides": (2, 2, 1, 1), "batch": 128},
                 "strides 2, 2, 1, 1; batch 128; 92 -> 84 px": {"strides": (2, 2, 1, 1), "batch": 128, "size": 92, "crop": 84}}
     models = {}

@@ -134,12 +134,15 @@ SHARED_ABLATIONS = {
     "strides-2211": {"features": {"conv_strides": (2, 2, 1, 1)}},
     # ... which pays for the paper's batch of 128 at the default's cost per step
     "strides-2211-batch-128": {"hyper": {"batch_size": 128}, "features": {"conv_strides": (2, 2, 1, 1)}},
-    # ... with DrQ's averaging over K = M = 2 crops, for less than the default's step
+    # ... with DrQ's averaging over K = M = 2 crops, at batch 64
     "strides-2211-drq-k2-m2": {"hyper": {"target_augmentations": 2, "critic_augmentations": 2},
                                "features": {"conv_strides": (2, 2, 1, 1)}},
     # ... at the paper's 84 px crop, from 92 px frames (the CPU profile's +-4 px shift)
     "strides-2211-84px-batch-128": {"hyper": {"batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024}},
                                     "features": {"conv_strides": (2, 2, 1, 1), "crop_size": 84}},
+    # contrastive-only (MLP actor, no prediction loss) with the second stride-2 convolution: its arm if that is the default
+    "contrastive-strides-2211": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0},
+                                 "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
     "fp32": {"hyper": {"bf16": False}},
 }
