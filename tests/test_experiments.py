@@ -56,7 +56,8 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
                          "state": ("robokoop_state.yml", "RoboKoop/cartpole-swingup-state-v0")}[profile]
     base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / profile_file).read_text())[env]
     policy_kwargs, base_kwargs = (eval(e.pop("policy_kwargs"), {"dict": dict}) for e in (entry, base))
-    assert entry == {**base, **spec.get("hyper", {})}
+    callback = {"callback": [{"sb3_robokoop.callbacks.AuxiliaryLossCallback": spec["callback"]}]} if "callback" in spec else {}
+    assert entry == {**base, **spec.get("hyper", {}), **callback}
     expected = {**base_kwargs, **spec.get("policy", {})}
     expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
     if profile == "cpu" and variant in experiments.CPU_LATENT_256:  # run while the CPU profile's latent was 256
@@ -248,6 +249,28 @@ def test_a_run_of_one_variant_republishes_the_current_arms(tmp_path, monkeypatch
     results = json.loads((tmp_path / "ladder_cartpole-swingup.json").read_text())["results"]
     assert list(results)[:3] == ["robokoop", "sac", "drq-k2"]
     assert (results["robokoop"]["final_mean"], results["sac"]["final_mean"], results["drq-k2"]["final_mean"]) == (5.0, 4.0, 6.0)
+
+
+def test_a_run_of_one_seed_republishes_every_seed_found(tmp_path, monkeypatch):
+    """After ``sample-efficiency --variants strides-2211 --seeds 2`` the JSON still holds seeds 0 and 1 of every arm,
+    and the seed 3 found on disk, not only the seed named on the command line."""
+    import argparse
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
+    for variant, seeds in [("latent-64", [0, 1, 3]), ("strides-2211", [0, 1, 2])]:
+        for seed in seeds:
+            folder = tmp_path / "runs" / "sample_efficiency" / variant / f"seed{seed}" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+            folder.mkdir(parents=True)
+            np.savez(folder / "evaluations.npz", timesteps=np.array([1250]), results=np.full((1, 10), 100.0 * seed))
+    args = argparse.Namespace(env="cartpole-swingup", profile="cpu", env_steps=10_000, eval_every=10_000, eval_episodes=10,
+                              seeds=[2])
+    experiments.summarise("sample_efficiency", ["strides-2211"], args)
+    results = json.loads((tmp_path / "sample_efficiency_cartpole-swingup.json").read_text())["results"]
+    assert results["robokoop"]["seeds"] == [0, 1, 3] and results["robokoop"]["final_mean"] == 400 / 3
+    assert results["strides-2211"]["seeds"] == [0, 1, 2] and results["strides-2211"]["final_mean"] == 100.0
 
 
 def test_the_ablation_trains_only_its_own_arms():

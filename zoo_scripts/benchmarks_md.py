@@ -31,7 +31,13 @@ OPEN_QUESTIONS = """## Open questions
 
 - The pixel default is at about half of DrQ's published 100k figure. The paper's batch of 128 lifted
   the 3-seed mean from 376 to 499, but on one seed (803) while two stayed at the default's level; more
-  seeds decide it. The paper's 84 px crop has not been run to 100k on this hardware.
+  seeds decide it; on the strided encoder (`strides-2211-batch-128`) seed 1 reached 487 (curve mean
+  328.7 against the default's 220.9 on that seed). The paper's 84 px crop has not been run to 100k on
+  this hardware.
+- A fresh clone's `make train` took 66.7 minutes on a 2-core AMD EPYC without native bf16, over the
+  hour it is meant to take there. The strided encoder (`strides-2211`), level with the default on 3
+  seeds (369.2 against 376.2, curve mean 234.5 against 231.7) at 0.46x the step, is the candidate that
+  fits; contrastive-only on it (`contrastive-strides-2211`) is the comparison arm it needs first.
 - RoboKoop and contrastive-only are level over the curve with the defaults, where the prediction loss
   trains only the dynamics. The SPR-form latent loss (`self_predictive=True`) trains the encoder but
   was level too on two pixel seeds (curve mean 231.8 against 231.7). The linear probe ties the

@@ -449,10 +449,11 @@ def cmd_sample_efficiency(args, experiment="sample_efficiency", planned=None) ->
 
 def summarise(experiment: str, variants: list[str], args) -> None:
     """Publish every run found under benchmarks/runs/<experiment>/ (the current arms and the planned variants first, then
-    any others): a run of one variant republishes them all."""
+    any others), over every seed found there besides ``args.seeds``: a run of one variant and seed republishes them all."""
     found = sorted(p.name for p in (RUNS / experiment).glob("*") if p.is_dir() and p.name != "configs")
     listed = list(dict.fromkeys([*CURRENT_ARMS.get(experiment, []), *variants]))
-    results = collect(experiment, listed + [v for v in found if v not in listed], args.seeds, args.env)
+    seeds = sorted({*args.seeds, *(int(p.name[4:]) for p in (RUNS / experiment).glob("*/seed*") if p.name[4:].isdigit())})
+    results = collect(experiment, listed + [v for v in found if v not in listed], seeds, args.env)
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
