@@ -299,6 +299,12 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
         subprocess.run([_shown(Path(sys.executable)), *cmd[1:]], check=True, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)
 
 
+def current_commit(repository: Path = ROOT) -> str | None:
+    """The short hash of ``repository``'s HEAD, None outside a git checkout."""
+    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repository, capture_output=True, text=True)
+    return out.stdout.strip() or None
+
+
 def record_provenance(log: Path, threads: int) -> None:
     """Append to ``<run>/provenance.json`` where this part of the run is trained: commit, CPU, precision, torch,
     threads and the machine's load when it starts (a resumed run adds one entry per part)."""
@@ -308,10 +314,9 @@ def record_provenance(log: Path, threads: int) -> None:
 
     from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
 
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     path = log / "provenance.json"
     parts = json.loads(path.read_text()) if path.exists() else []
-    parts.append({"commit": commit or None, "cpu": cpu_model_name(), "native_bf16": cpu_has_native_bf16()[0],
+    parts.append({"commit": current_commit(), "cpu": cpu_model_name(), "native_bf16": cpu_has_native_bf16()[0],
                   "torch": th.__version__, "threads": threads, "load_1min": round(os.getloadavg()[0], 1)})
     path.write_text(json.dumps(parts, indent=1))
 
