@@ -38,7 +38,7 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
     assert {k: policy_kwargs[k] for k in expected} == expected
     base_kwargs = eval(base["policy_kwargs"], {"dict": dict})
     if variant in ("init-constant-random", "robokoop-shared", "robokoop-joint"):  # run while the latent was 256 reals
-        base_kwargs["features_extractor_kwargs"]["features_dim"] = 256
+        base_kwargs["features_extractor_kwargs"].update(features_dim=256, conv_strides=(2, 1, 1, 1))  # and one stride 2
     assert {k: v for k, v in policy_kwargs.items() if k not in expected} == base_kwargs
     callbacks = entry.get("callback", [])
     assert callbacks == ([{"sb3_robokoop.callbacks.AuxiliaryLossCallback": {"prediction_coef": 0.0}}] if variant == "contrastive"
@@ -62,6 +62,8 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
     expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
     if profile == "cpu" and variant in experiments.CPU_LATENT_256:  # run while the CPU profile's latent was 256
         expected["features_extractor_kwargs"]["features_dim"] = 256
+    if profile == "cpu" and variant in experiments.CPU_EARLIER_STRIDES:  # run with one stride-2 convolution
+        expected["features_extractor_kwargs"]["conv_strides"] = (2, 1, 1, 1)
     assert policy_kwargs == expected
 
 
@@ -76,6 +78,34 @@ def test_the_cpu_profile_latent_is_64_and_the_runs_made_at_256_keep_it(tmp_path)
     assert [features_dim(v, "cpu") for v in ("per-loss-encoder", "contrastive-latent-256", "robokoop-shared",
                                              "init-learnable-random")] == [256] * 4
     assert features_dim("per-loss-encoder", "paper") == 256 and features_dim("per-loss-encoder", "state") == 64
+
+
+def _conv_strides(entry: dict) -> tuple:
+    """The encoder strides a config trains with: its own, or the encoder's default (CURL's 2, then 1s)."""
+    features = eval(entry["policy_kwargs"], {"dict": dict}).get("features_extractor_kwargs", {})
+    return tuple(features.get("conv_strides", (2, 1, 1, 1)))
+
+
+@pytest.mark.parametrize("committed", sorted(path for path in (ROOT / "benchmarks" / "runs").glob("*/configs/*_cartpole-swingup_cpu.yml")
+                                              if (path.parent.parent / path.name.split("_cartpole-swingup")[0]).is_dir()),
+                         ids=lambda path: path.name)
+def test_each_committed_pixel_run_keeps_the_strides_it_was_run_with(tmp_path, committed):
+    """The CPU profile's default has a second stride-2 convolution; a variant regenerated today has the encoder strides
+    of the config its committed runs were trained with (read back from that file), so a resumed run stays one run."""
+    variant = committed.name.split("_cartpole-swingup_cpu.yml")[0]
+    if variant == "sac":
+        pytest.skip("SB3 SAC's own encoder")
+    ran_with = next(iter(yaml.safe_load(committed.read_text()).values()))
+    regenerated = next(iter(yaml.safe_load(experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)[1]
+                                           .read_text()).values()))
+    assert _conv_strides(regenerated) == _conv_strides(ran_with)
+
+
+def test_the_cpu_profile_has_a_second_stride_2_convolution_and_the_paper_profile_does_not(tmp_path):
+    strides = {profile: _conv_strides(next(iter(yaml.safe_load(
+        experiments.variant_config("robokoop", "cartpole-swingup", profile, tmp_path / profile)[1].read_text()).values())))
+        for profile in ("cpu", "paper")}
+    assert strides == {"cpu": (2, 2, 1, 1), "paper": (2, 1, 1, 1)}
 
 
 @pytest.mark.parametrize("variant", ["robokoop", "shared-latent", "per-step-control", "bf16"])
@@ -252,7 +282,7 @@ def test_a_run_of_one_variant_republishes_the_current_arms(tmp_path, monkeypatch
 
 
 def test_a_run_of_one_seed_republishes_every_seed_found(tmp_path, monkeypatch):
-    """After ``sample-efficiency --variants strides-2211 --seeds 2`` the JSON still holds seeds 0 and 1 of every arm,
+    """After ``sample-efficiency --variants batch-128 --seeds 2`` the JSON still holds seeds 0 and 1 of every arm,
     and the seed 3 found on disk, not only the seed named on the command line."""
     import argparse
 
@@ -260,17 +290,17 @@ def test_a_run_of_one_seed_republishes_every_seed_found(tmp_path, monkeypatch):
     monkeypatch.setattr(experiments, "BENCH", tmp_path)
     monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
     monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
-    for variant, seeds in [("latent-64", [0, 1, 3]), ("strides-2211", [0, 1, 2])]:
+    for variant, seeds in [("strides-2211", [0, 1, 3]), ("batch-128", [0, 1, 2])]:
         for seed in seeds:
             folder = tmp_path / "runs" / "sample_efficiency" / variant / f"seed{seed}" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
             folder.mkdir(parents=True)
             np.savez(folder / "evaluations.npz", timesteps=np.array([1250]), results=np.full((1, 10), 100.0 * seed))
     args = argparse.Namespace(env="cartpole-swingup", profile="cpu", env_steps=10_000, eval_every=10_000, eval_episodes=10,
                               seeds=[2])
-    experiments.summarise("sample_efficiency", ["strides-2211"], args)
+    experiments.summarise("sample_efficiency", ["batch-128"], args)
     results = json.loads((tmp_path / "sample_efficiency_cartpole-swingup.json").read_text())["results"]
     assert results["robokoop"]["seeds"] == [0, 1, 3] and results["robokoop"]["final_mean"] == 400 / 3
-    assert results["strides-2211"]["seeds"] == [0, 1, 2] and results["strides-2211"]["final_mean"] == 100.0
+    assert results["batch-128"]["seeds"] == [0, 1, 2] and results["batch-128"]["final_mean"] == 100.0
 
 
 def test_the_ablation_trains_only_its_own_arms():
@@ -320,7 +350,7 @@ def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatc
     monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
     experiments.train("sample_efficiency", "robokoop", "cartpole-swingup", 1, 40_000, "cpu", 10_000, 10)
     folder = commands[0][commands[0].index("-f") + 1]
-    assert folder == str(tmp_path / "sample_efficiency" / "latent-64" / "seed1")
+    assert folder == str(tmp_path / "sample_efficiency" / "strides-2211" / "seed1")
     assert not (tmp_path / "sample_efficiency" / "robokoop").exists()
 
 

@@ -140,9 +140,12 @@ SHARED_ABLATIONS = {
     # ... at the paper's 84 px crop, from 92 px frames (the CPU profile's +-4 px shift)
     "strides-2211-84px-batch-128": {"hyper": {"batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024}},
                                     "features": {"conv_strides": (2, 2, 1, 1), "crop_size": 84}},
-    # contrastive-only (MLP actor, no prediction loss) with the second stride-2 convolution: its arm if that is the default
+    # contrastive-only (MLP actor, no prediction loss) with the second stride-2 convolution: the contrastive arm's runs
     "contrastive-strides-2211": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0},
                                  "features": {"conv_strides": (2, 2, 1, 1)}},
+    # contrastive-only on the earlier CPU profile (64-dim latent, one stride-2 convolution): latent-64's comparison arm
+    "contrastive-latent-64": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0},
+                              "features": {"features_dim": 64}},
     # ... with 3-step TD targets (DrQ-v2's n), at no cost per step
     "strides-2211-n-step-3": {"hyper": {"n_step": 3}, "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
@@ -162,17 +165,25 @@ INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": 
 CPU_LATENT_256 = {*JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *LATENT_256_VARIANTS, *INIT_VARIANTS,
                   "n-step-3", "latent-head", "fp32-q-heads", "q-init-10", "per-loss-encoder", "prediction-to-encoder",
                   "latent-std", "orthogonal-init", "curl-update-freq", "dt-range-4", "koopman-lr-1e-4"}
+#: The encoder's strides of the CPU profile's runs made before its second stride-2 convolution (``strides-2211``)
+#: became its default.
+EARLIER_CPU_STRIDES = (2, 1, 1, 1)
+#: Variants whose CPU-profile runs were made with those strides: on the ``cpu`` profile they pin them, as they were run.
+CPU_EARLIER_STRIDES = {*CPU_LATENT_256, "latent-64", "contrastive-latent-64", "batch-128", "latent-256-dt-1-32",
+                       "self-predictive", "self-predictive-head"}
 #: The arms of each experiment that describe the current defaults: its tables and main figure show these first.
 CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder": ["robokoop", "sac"],
                 "init_ablation": list(INIT_VARIANTS)}
 #: The few ablations drawn beside the default in each experiment's second figure.
-ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "batch-128", "self-predictive", "strides-2211", "strides-2211-batch-128"],
+ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", "self-predictive", "strides-2211-batch-128",
+                                         "strides-2211-n-step-3"],
                     "ladder": ["robokoop", "self-predictive", "self-predictive-head", "drq-k2", "prediction-to-encoder"]}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
             ("ladder", "robokoop"): ("ladder", "per-loss-encoder"),
-            ("sample_efficiency", "robokoop"): ("sample_efficiency", "latent-64")}
+            ("sample_efficiency", "robokoop"): ("sample_efficiency", "strides-2211"),
+            ("sample_efficiency", "contrastive"): ("sample_efficiency", "contrastive-strides-2211")}
 
 
 def variant_spec(variant: str) -> dict:
@@ -189,6 +200,8 @@ def describe_variant(variant: str, profile: str = "cpu") -> str:
     changes += [f"callback {key}={value!r}" for key, value in variant_spec(variant).get("callback", {}).items()]
     if profile == "cpu" and variant in CPU_LATENT_256:
         changes.append("features_dim=256")
+    if profile == "cpu" and variant in CPU_EARLIER_STRIDES:
+        changes.append(f"conv_strides={EARLIER_CPU_STRIDES!r}")
     return ", ".join(changes) or "(default)"
 
 
@@ -229,6 +242,8 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         spec = variant_spec(variant)
         if profile == "cpu" and variant in CPU_LATENT_256:
             spec = {**spec, "features": {"features_dim": 256, **spec.get("features", {})}}
+        if profile == "cpu" and variant in CPU_EARLIER_STRIDES:
+            spec = {**spec, "features": {**spec.get("features", {}), "conv_strides": EARLIER_CPU_STRIDES}}
         entry.update(spec.get("hyper", {}))
         if spec.get("policy") or spec.get("features"):
             policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
