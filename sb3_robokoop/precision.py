@@ -28,8 +28,9 @@ def _cpuinfo_field(name: str, path: str) -> str | None:
     try:
         with open(path) as f:
             for line in f:
-                if line.startswith(name):
-                    return line.split(":", 1)[1].strip()
+                key, colon, value = line.partition(":")
+                if colon and key.strip() == name:
+                    return value.strip()
     except OSError:
         pass
     return None
@@ -41,10 +42,17 @@ def cpu_flags(path: str = "/proc/cpuinfo") -> set[str]:
 
 
 def cpu_model_name(path: str = "/proc/cpuinfo") -> str:
-    """The processor's model name as /proc/cpuinfo gives it (``platform.processor()`` where there is none)."""
+    """The processor's model name as /proc/cpuinfo gives it, with its family and model numbers where it lists them
+    (``platform.processor()`` where there is none).
+
+    A virtual machine's name can stand for several generations: "AMD EPYC" is Zen 1 at family 23, model 1 and
+    Zen 3 at family 25, and a timing on one is not a timing on the other.
+    """
     import platform
 
-    return _cpuinfo_field("model name", path) or platform.processor() or platform.machine()
+    name = _cpuinfo_field("model name", path) or platform.processor() or platform.machine()
+    family, model = _cpuinfo_field("cpu family", path), _cpuinfo_field("model", path)
+    return f"{name} (family {family}, model {model})" if family and model else name
 
 
 def cpu_has_native_bf16() -> tuple[bool, str]:

@@ -26,6 +26,23 @@ def test_without_torch_probes_the_cpu_flags_decide(tmp_path, monkeypatch, cpuinf
     assert resolve_bf16("auto", th.device("cpu"))[0] is native
 
 
+#: The head of a 2-core AMD EPYC guest's /proc/cpuinfo (Zen 1), and an Arm board's, which names no model.
+ZEN1_GUEST = ("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 23\nmodel\t\t: 1\nmodel name\t: AMD EPYC\n"
+              "stepping\t: 2\nflags\t\t: fpu sse2 avx2\n\nprocessor\t: 1\ncpu family\t: 23\nmodel\t\t: 1\n")
+ARM_BOARD = "processor\t: 0\nBogoMIPS\t: 108.00\nCPU implementer\t: 0x41\nCPU part\t: 0xd08\n"
+
+
+def test_the_cpu_name_carries_the_family_and_model_that_tell_generations_apart(tmp_path, monkeypatch):
+    path = tmp_path / "cpuinfo"
+    path.write_text(ZEN1_GUEST)
+    assert precision.cpu_model_name(str(path)) == "AMD EPYC (family 23, model 1)"
+    path.write_text(ZEN1_GUEST.replace("model\t\t: 1\nmodel name\t: AMD EPYC\n", "model name\t: AMD EPYC\nmodel\t\t: 49\n"))
+    assert precision.cpu_model_name(str(path)) == "AMD EPYC (family 23, model 49)"  # the key, not a prefix of it
+    path.write_text(ARM_BOARD)
+    monkeypatch.setattr("platform.processor", lambda: "aarch64")
+    assert precision.cpu_model_name(str(path)) == "aarch64"
+
+
 def test_torch_probes_agree_with_proc_cpuinfo():
     flags = cpu_flags()
     if not flags:

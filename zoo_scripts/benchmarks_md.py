@@ -30,23 +30,19 @@ standard deviation (ddof 0).
 OPEN_QUESTIONS = """## Open questions
 
 - The pixel default is at about half of DrQ's published 100k figure. The paper's batch of 128 lifted
-  the 3-seed mean from 376 to 499, but on one seed (803) while two stayed at the default's level; more
-  seeds decide it; on the strided encoder (`strides-2211-batch-128`) seed 1 reached 487 (curve mean
-  328.7 against the default's 220.9 on that seed). The paper's 84 px crop has not been run to 100k on
-  this hardware.
-- A fresh clone's `make train` took 66.7 minutes on a 2-core AMD EPYC without native bf16, over the
-  hour it is meant to take there. The strided encoder (`strides-2211`), level with the default on 3
-  seeds (369.2 against 376.2, curve mean 234.5 against 231.7) at 0.46x the step, is the candidate that
-  fits; contrastive-only on it (`contrastive-strides-2211`) is the comparison arm it needs first.
-- RoboKoop and contrastive-only are level over the curve with the defaults, where the prediction loss
-  trains only the dynamics. The SPR-form latent loss (`self_predictive=True`) trains the encoder but
-  was level too on two pixel seeds (curve mean 231.8 against 231.7). The linear probe ties the
+  the earlier encoder's 3-seed mean from 376 to 499, but on one seed (803) while two stayed at that
+  default's level; more seeds decide it; on the strided encoder (`strides-2211-batch-128`) seed 1
+  reached 487 (curve mean 328.7, against 303.1 at batch 64 on that seed). The paper's 84 px crop has not
+  been run to 100k on this hardware.
+- The default's encoder strides (2, 2, 1, 1) were chosen on 3 seeds run in fp32 on an AMD EPYC, beside
+  the earlier default's 3 seeds run in bf16 on an Intel Xeon (`latent-64`); the contrastive arm on the
+  strided encoder has one partial seed, so the two arms are not yet compared on it.
+- RoboKoop and contrastive-only were level over the curve with the earlier encoder (231.7 and 238.8),
+  where the prediction loss trains only the dynamics. The SPR-form latent loss (`self_predictive=True`)
+  trains the encoder but was level too on two pixel seeds (curve mean 231.8). The linear probe ties the
   returns to what the latents hold: the seed that reached 487 holds the pole's angular velocity
   linearly (R^2 0.67), the one at 286 does not (-0.10). Whether the loss on the actor's head too
   (`self_predictive_head=True`) makes the LQR's latent hold it is the open measurement.
-- The CPU profile's default was measured in bf16 on an Intel Xeon; runs on CPUs without native bf16
-  (AMD EPYC, AVX2) run it in fp32, so their variants stand beside a baseline of the other precision
-  until the `fp32` variant has run there.
 - With mu fixed at -0.2, the learned modes end on the unit circle (max |lambda| 0.993-0.996): the
   spectrum cannot contract, where the dense model and the learnable-mu arm learned contracting modes.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
