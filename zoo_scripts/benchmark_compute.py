@@ -74,7 +74,7 @@ CONFIGS = {
     "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0,
                                                  features=256),
     "CPU profile (72->64 px, batch 64, bf16)": dict(size=72, crop=64, batch=64, bf16=True, channels_last=True, fraction=0.25,
-                                                    features=64),
+                                                    features=64, strides=(2, 2, 1, 1)),
 }
 
 
@@ -261,7 +261,7 @@ def _step_report(steps: dict[str, float], repeats: int, **extra) -> dict:
 
 
 def _against_default(steps: dict[str, float], repeats: int) -> dict:
-    """``_step_report`` with each form's ratio to the first one (the default)."""
+    """``_step_report`` with each form's ratio to the first one (the default, or the form it replaced)."""
     default = next(iter(steps.values()))
     return {**_step_report(steps, repeats), "ratio_to_default": {name: value / default for name, value in steps.items()}}
 
@@ -306,12 +306,13 @@ def bench_cadence(repeats: int) -> dict:
 
 
 def bench_strides(repeats: int) -> dict:
-    """The CPU profile's step (bf16 as ``auto`` resolves it here) with CURL's strides and with a second stride-2
-    convolution, at batch 64 and 128, interleaved; seconds per gradient step and the ratio to the default."""
+    """The CPU profile's step (bf16 as ``auto`` resolves it here) with CURL's strides, the profile's earlier default,
+    and with its second stride-2 convolution, at batch 64 and 128, interleaved; seconds per gradient step and the
+    ratio to CURL's strides."""
     profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=cpu_has_native_bf16()[0])
-    variants = {"default (strides 2, 1, 1, 1; batch 64)": {},
-                "strides 2, 2, 1, 1; batch 64": {"strides": (2, 2, 1, 1)},
-                "strides 2, 1, 1, 1; batch 128": {"batch": 128},
+    variants = {"strides 2, 1, 1, 1; batch 64 (CURL's; the earlier default)": {"strides": (2, 1, 1, 1)},
+                "strides 2, 2, 1, 1; batch 64 (the default)": {"strides": (2, 2, 1, 1)},
+                "strides 2, 1, 1, 1; batch 128": {"strides": (2, 1, 1, 1), "batch": 128},
                 "strides 2, 2, 1, 1; batch 64; K = M = 2 crops": {"strides": (2, 2, 1, 1), "augmentations": 2},
                 "strides 2, 2, 1, 1; batch 128": {"strides": (2, 2, 1, 1), "batch": 128},
                 "strides 2, 2, 1, 1; batch 128; 92 -> 84 px": {"strides": (2, 2, 1, 1), "batch": 128, "size": 92, "crop": 84}}

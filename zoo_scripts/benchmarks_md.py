@@ -34,6 +34,9 @@ OPEN_QUESTIONS = """## Open questions
   default's level; more seeds decide it; on the strided encoder (`strides-2211-batch-128`) seed 1
   reached 487 (curve mean 328.7, against 303.1 at batch 64 on that seed). The paper's 84 px crop has not
   been run to 100k on this hardware.
+- A fresh clone's `make train` took 81.8 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), over
+  the hour it is meant to take; that CPU's gradient step is about 3x as slow as the EPYC guest's on which
+  the earlier default took 66.7 minutes. Within one run the agent step there ranged 0.27-0.5 s.
 - The default's encoder strides (2, 2, 1, 1) were chosen on 3 seeds run in fp32 on an AMD EPYC, beside
   the earlier default's 3 seeds run in bf16 on an Intel Xeon (`latent-64`); the contrastive arm on the
   strided encoder has one partial seed, so the two arms are not yet compared on it.
@@ -201,7 +204,7 @@ def compute_section() -> str:
         lines = [f"## {title} (`python zoo_scripts/benchmark_compute.py {flag}`)", "",
                  f"The CPU profile's gradient step on {data['cpu']} (native bf16: {data['native_bf16']}; "
                  f"{data['torch_threads']} threads, load {data.get('load_1min')}), seconds per step, interleaved medians.", "",
-                 "| form | step (s) | ratio to the default |", "| --- | --- | --- |"]
+                 "| form | step (s) | ratio to the first form |", "| --- | --- | --- |"]
         lines += [f"| {name} | {step:.3f} | {data['ratio_to_default'][name]:.2f} |" for name, step in data["step_s"].items()]
         parts.append("\n".join(lines) + "\n")
     return "\n".join(parts)
