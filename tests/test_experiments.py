@@ -87,14 +87,13 @@ def _conv_strides(entry: dict) -> tuple:
 
 
 @pytest.mark.parametrize("committed", sorted(path for path in (ROOT / "benchmarks" / "runs").glob("*/configs/*_cartpole-swingup_cpu.yml")
-                                              if (path.parent.parent / path.name.split("_cartpole-swingup")[0]).is_dir()),
+                                              if path.name.split("_cartpole-swingup")[0] != "sac"  # SB3 SAC's own encoder
+                                              and (path.parent.parent / path.name.split("_cartpole-swingup")[0]).is_dir()),
                          ids=lambda path: path.name)
 def test_each_committed_pixel_run_keeps_the_strides_it_was_run_with(tmp_path, committed):
     """The CPU profile's default has a second stride-2 convolution; a variant regenerated today has the encoder strides
     of the config its committed runs were trained with (read back from that file), so a resumed run stays one run."""
     variant = committed.name.split("_cartpole-swingup_cpu.yml")[0]
-    if variant == "sac":
-        pytest.skip("SB3 SAC's own encoder")
     ran_with = next(iter(yaml.safe_load(committed.read_text()).values()))
     regenerated = next(iter(yaml.safe_load(experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)[1]
                                            .read_text()).values()))
