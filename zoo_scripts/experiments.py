@@ -165,9 +165,9 @@ INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": 
 CPU_LATENT_256 = {*JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *LATENT_256_VARIANTS, *INIT_VARIANTS,
                   "n-step-3", "latent-head", "fp32-q-heads", "q-init-10", "per-loss-encoder", "prediction-to-encoder",
                   "latent-std", "orthogonal-init", "curl-update-freq", "dt-range-4", "koopman-lr-1e-4"}
-#: The encoder's strides of the CPU profile's runs made before its second stride-2 convolution (``strides-2211``)
-#: became its default.
-EARLIER_CPU_STRIDES = (2, 1, 1, 1)
+#: CURL's encoder strides, the CPU profile's until its second stride-2 convolution (``strides-2211``) became
+#: its default.
+CURL_CONV_STRIDES = (2, 1, 1, 1)
 #: Variants whose CPU-profile runs were made with those strides: on the ``cpu`` profile they pin them, as they were run.
 CPU_EARLIER_STRIDES = {*CPU_LATENT_256, "latent-64", "contrastive-latent-64", "batch-128", "latent-256-dt-1-32",
                        "self-predictive", "self-predictive-head"}
@@ -201,7 +201,7 @@ def describe_variant(variant: str, profile: str = "cpu") -> str:
     if profile == "cpu" and variant in CPU_LATENT_256:
         changes.append("features_dim=256")
     if profile == "cpu" and variant in CPU_EARLIER_STRIDES:
-        changes.append(f"conv_strides={EARLIER_CPU_STRIDES!r}")
+        changes.append(f"conv_strides={CURL_CONV_STRIDES!r}")
     return ", ".join(changes) or "(default)"
 
 
@@ -243,7 +243,7 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         if profile == "cpu" and variant in CPU_LATENT_256:
             spec = {**spec, "features": {"features_dim": 256, **spec.get("features", {})}}
         if profile == "cpu" and variant in CPU_EARLIER_STRIDES:
-            spec = {**spec, "features": {**spec.get("features", {}), "conv_strides": EARLIER_CPU_STRIDES}}
+            spec = {**spec, "features": {**spec.get("features", {}), "conv_strides": CURL_CONV_STRIDES}}
         entry.update(spec.get("hyper", {}))
         if spec.get("policy") or spec.get("features"):
             policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
