@@ -192,16 +192,22 @@ def variant_spec(variant: str) -> dict:
             **LADDER_VARIANTS, **SHARED_ABLATIONS}.get(variant, {})
 
 
+def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
+    """The encoder arguments a variant's CPU-profile runs were made with where that profile's default has changed
+    since (``CPU_LATENT_256``, ``CPU_EARLIER_STRIDES``); empty on the other profiles."""
+    if profile != "cpu":
+        return {}
+    return {**({"features_dim": 256} if variant in CPU_LATENT_256 else {}),
+            **({"conv_strides": CURL_CONV_STRIDES} if variant in CPU_EARLIER_STRIDES else {})}
+
+
 def describe_variant(variant: str, profile: str = "cpu") -> str:
     """A variant's change on ``profile`` as ``key=value`` pairs, for the report's tables."""
     if variant == "sac":
         return "SB3 SAC"
     changes = [f"{key}={value!r}" for part in ("hyper", "policy", "features") for key, value in variant_spec(variant).get(part, {}).items()]
     changes += [f"callback {key}={value!r}" for key, value in variant_spec(variant).get("callback", {}).items()]
-    if profile == "cpu" and variant in CPU_LATENT_256:
-        changes.append("features_dim=256")
-    if profile == "cpu" and variant in CPU_EARLIER_STRIDES:
-        changes.append(f"conv_strides={CURL_CONV_STRIDES!r}")
+    changes += [f"{key}={value!r}" for key, value in earlier_cpu_profile_pins(variant, profile).items()]
     return ", ".join(changes) or "(default)"
 
 
@@ -240,10 +246,8 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
     else:
         algo = "robokoop"
         spec = variant_spec(variant)
-        if profile == "cpu" and variant in CPU_LATENT_256:
-            spec = {**spec, "features": {"features_dim": 256, **spec.get("features", {})}}
-        if profile == "cpu" and variant in CPU_EARLIER_STRIDES:
-            spec = {**spec, "features": {**spec.get("features", {}), "conv_strides": CURL_CONV_STRIDES}}
+        if pins := earlier_cpu_profile_pins(variant, profile):
+            spec = {**spec, "features": {**pins, **spec.get("features", {})}}
         entry.update(spec.get("hyper", {}))
         if spec.get("policy") or spec.get("features"):
             policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
