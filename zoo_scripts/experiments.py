@@ -148,6 +148,9 @@ SHARED_ABLATIONS = {
                               "features": {"features_dim": 64}},
     # ... with 3-step TD targets (DrQ-v2's n), at no cost per step
     "strides-2211-n-step-3": {"hyper": {"n_step": 3}, "features": {"conv_strides": (2, 2, 1, 1)}},
+    # ... and its contrastive-only arm (MLP actor, no prediction loss), with the same 3-step targets
+    "contrastive-strides-2211-n-step-3": {"hyper": {"n_step": 3}, "policy": {"controller": "mlp"},
+                                          "callback": {"prediction_coef": 0.0}, "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
     "fp32": {"hyper": {"bf16": False}},
 }
