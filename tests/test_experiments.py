@@ -29,6 +29,8 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
         assert algo == "sac" and entry["env_kwargs"] == {**base["env_kwargs"], "height": 64, "width": 64}
         return
     assert algo == "robokoop" and entry["env_kwargs"] == base["env_kwargs"]
+    # the profile's 3-step target, except in the variants whose runs were made with one-step targets
+    assert entry["n_step"] == (1 if variant in ("init-constant-random", "robokoop-shared", "robokoop-joint") else 3)
     policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the zoo evaluates this string the same way
     expected = {"dense": {"dynamics": "dense"}, "contrastive": {"controller": "mlp"},
                 "init-constant-random": {"mu_init": "constant", "omega_init": "random", "actor_features": "shared",
@@ -57,7 +59,8 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
     base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / profile_file).read_text())[env]
     policy_kwargs, base_kwargs = (eval(e.pop("policy_kwargs"), {"dict": dict}) for e in (entry, base))
     callback = {"callback": [{"sb3_robokoop.callbacks.AuxiliaryLossCallback": spec["callback"]}]} if "callback" in spec else {}
-    assert entry == {**base, **spec.get("hyper", {}), **callback}
+    one_step = {"n_step": 1} if profile == "cpu" and variant in experiments.CPU_ONE_STEP_TARGETS else {}  # run with them
+    assert entry == {**base, **one_step, **spec.get("hyper", {}), **callback}
     expected = {**base_kwargs, **spec.get("policy", {})}
     expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
     if profile == "cpu" and variant in experiments.CPU_LATENT_256:  # run while the CPU profile's latent was 256
@@ -90,21 +93,24 @@ def _conv_strides(entry: dict) -> tuple:
                                               if path.name.split("_cartpole-swingup")[0] != "sac"  # SB3 SAC's own encoder
                                               and (path.parent.parent / path.name.split("_cartpole-swingup")[0]).is_dir()),
                          ids=lambda path: path.name)
-def test_each_committed_pixel_run_keeps_the_strides_it_was_run_with(tmp_path, committed):
-    """The CPU profile's default has a second stride-2 convolution; a variant regenerated today has the encoder strides
-    of the config its committed runs were trained with (read back from that file), so a resumed run stays one run."""
+def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run_with(tmp_path, committed):
+    """The CPU profile's default has a second stride-2 convolution and 3-step targets; a variant regenerated today has
+    the encoder strides and the n of the config its committed runs were trained with (read back from that file), so a
+    resumed run stays one run."""
     variant = committed.name.split("_cartpole-swingup_cpu.yml")[0]
     ran_with = next(iter(yaml.safe_load(committed.read_text()).values()))
     regenerated = next(iter(yaml.safe_load(experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)[1]
                                            .read_text()).values()))
     assert _conv_strides(regenerated) == _conv_strides(ran_with)
+    assert regenerated.get("n_step", 1) == ran_with.get("n_step", 1)  # RoboKoop's n_step defaults to 1
 
 
-def test_the_cpu_profile_has_a_second_stride_2_convolution_and_the_paper_profile_does_not(tmp_path):
-    strides = {profile: _conv_strides(next(iter(yaml.safe_load(
-        experiments.variant_config("robokoop", "cartpole-swingup", profile, tmp_path / profile)[1].read_text()).values())))
-        for profile in ("cpu", "paper")}
-    assert strides == {"cpu": (2, 2, 1, 1), "paper": (2, 1, 1, 1)}
+def test_the_cpu_profile_has_a_second_stride_2_convolution_and_3_step_targets_and_the_paper_profile_neither(tmp_path):
+    entries = {profile: next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", profile,
+                                                                            tmp_path / profile)[1].read_text()).values()))
+               for profile in ("cpu", "paper")}
+    assert {profile: _conv_strides(entry) for profile, entry in entries.items()} == {"cpu": (2, 2, 1, 1), "paper": (2, 1, 1, 1)}
+    assert {profile: entry.get("n_step", 1) for profile, entry in entries.items()} == {"cpu": 3, "paper": 1}
 
 
 @pytest.mark.parametrize("variant", ["robokoop", "shared-latent", "per-step-control", "bf16"])
@@ -289,7 +295,8 @@ def test_a_run_of_one_seed_republishes_every_seed_found(tmp_path, monkeypatch):
     monkeypatch.setattr(experiments, "BENCH", tmp_path)
     monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
     monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
-    for variant, seeds in [("strides-2211", [0, 1, 3]), ("batch-128", [0, 1, 2])]:
+    robokoop_run = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]  # the run folder the robokoop arm reads
+    for variant, seeds in [(robokoop_run, [0, 1, 3]), ("batch-128", [0, 1, 2])]:
         for seed in seeds:
             folder = tmp_path / "runs" / "sample_efficiency" / variant / f"seed{seed}" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
             folder.mkdir(parents=True)

@@ -23,8 +23,8 @@
 7. the CPU profile's step with glibc's default allocator against ``retain_freed_memory``: one child
    process each, run side by side so that the machine's load falls on both, CPU time, page faults
    and wall time per step;
-8. cheaper forms of the CPU profile's step against the default, interleaved: the actor and the
-   temperature every second step, and the prediction loss on an eighth of the batch;
+8. other forms of the CPU profile's step against the default, interleaved: the one-step target it
+   replaced, the actor and the temperature every second step, and the prediction loss on an eighth of the batch;
 9. the CPU profile's step with a second stride-2 convolution (``conv_strides=(2, 2, 1, 1)``) against
    CURL's strides, at batch 64 and 128, with DrQ's K = M = 2 crops and at the paper's 84 px crop, interleaved: what a
    cheaper encoder pays for.
@@ -74,7 +74,7 @@ CONFIGS = {
     "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0,
                                                  features=256),
     "CPU profile (72->64 px, batch 64, bf16)": dict(size=72, crop=64, batch=64, bf16=True, channels_last=True, fraction=0.25,
-                                                    features=64, strides=(2, 2, 1, 1)),
+                                                    features=64, strides=(2, 2, 1, 1), n_step=3),
 }
 
 
@@ -97,6 +97,7 @@ def pixel_env(size: int, seed: int = 0):
 def robokoop_model(cfg: dict, controller: str = "lqr") -> RoboKoop:
     model = RoboKoop("CnnPolicy", pixel_env(cfg["size"]), batch_size=cfg["batch"], learning_starts=cfg["batch"] + 10,
                      buffer_size=2000, bf16=cfg["bf16"], prediction_batch_fraction=cfg["fraction"], device="cpu", seed=0,
+                     n_step=cfg.get("n_step", 1),
                      target_augmentations=cfg.get("augmentations", 1), critic_augmentations=cfg.get("augmentations", 1),
                      policy_kwargs=dict(controller=controller,
                                         features_extractor_kwargs=dict(crop_size=cfg["crop"], channels_last=cfg["channels_last"],
@@ -281,18 +282,21 @@ def bench_precision(repeats: int) -> dict:
 
 
 def bench_cadence(repeats: int) -> dict:
-    """Cheaper forms of the CPU profile's gradient step, each against the default, interleaved: the actor and the
-    temperature every second step (CURL's cadence, ``actor_update_freq=2``) and the prediction loss on an eighth of
-    the batch instead of a quarter. bf16 as the profile's ``auto`` resolves it on this CPU. Seconds per gradient step,
-    the mean of two consecutive steps (one with and one without the actor at cadence 2)."""
+    """Forms of the CPU profile's gradient step, each against the default, interleaved: the one-step target it replaced
+    (``n_step=1``: its key encoder encodes o_{t+1} once for the target and the first prediction target, where the 3-step
+    target's o_{t+3} is another image), the actor and the temperature every second step (CURL's cadence,
+    ``actor_update_freq=2``) and the prediction loss on an eighth of the batch instead of a quarter. bf16 as the
+    profile's ``auto`` resolves it on this CPU. Seconds per gradient step, the mean of two consecutive steps (one with
+    and one without the actor at cadence 2)."""
     profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=cpu_has_native_bf16()[0])
-    variants = {"default (actor every step, 1/4 of the batch predicted)": {},
+    variants = {"default (3-step targets, actor every step, 1/4 of the batch predicted)": {},
+                "one-step target (the earlier default)": {"n_step": 1},
                 "actor and temperature every 2nd step": {"actor_update_freq": 2},
                 "1/8 of the batch predicted": {"fraction": 0.125}}
     models = {}
     for name, change in variants.items():
         th.manual_seed(0)
-        models[name] = robokoop_model({**profile, **{k: v for k, v in change.items() if k == "fraction"}})
+        models[name] = robokoop_model({**profile, **{k: v for k, v in change.items() if k in ("fraction", "n_step")}})
         models[name].actor_update_freq = change.get("actor_update_freq", 1)
 
     def two_steps(model):
@@ -542,7 +546,7 @@ def main() -> None:
     parser.add_argument("--precision", action="store_true", help="only the fp32/bf16 x channels_last table of this CPU")
     parser.add_argument("--step-parts", action="store_true", help="only the replaced parts of a step against their old forms")
     parser.add_argument("--allocator", action="store_true", help="only glibc's default allocator against retain_freed_memory")
-    parser.add_argument("--cadence", action="store_true", help="only the cheaper step forms (actor cadence, predicted share)")
+    parser.add_argument("--cadence", action="store_true", help="only the other step forms (n_step 1, actor cadence, predicted share)")
     parser.add_argument("--strides", action="store_true", help="only a second stride-2 convolution against CURL's strides")
     parser.add_argument("--allocator-child", choices=["default", "retained"], help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=15, help="gradient steps per round of --allocator")

@@ -29,23 +29,19 @@ standard deviation (ddof 0).
 #: Open questions, kept short and impersonal; the measurements behind them are in the sections below.
 OPEN_QUESTIONS = """## Open questions
 
-- The pixel default is at about half of DrQ's published 100k figure. The paper's batch of 128 lifted
-  the earlier encoder's 3-seed mean from 376 to 499, but on one seed (803) while two stayed at that
-  default's level; more seeds decide it; on the strided encoder (`strides-2211-batch-128`) seed 1
-  reached 487 (curve mean 328.7, against 303.1 at batch 64 on that seed). The paper's 84 px crop has not
-  been run to 100k on this hardware.
-- A fresh clone's `make train` took 81.8 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), over
-  the hour it is meant to take; that CPU's gradient step is about 3x as slow as the EPYC guest's on which
-  the earlier default took 66.7 minutes. Within one run the agent step there ranged 0.27-0.5 s.
-- The default's encoder strides (2, 2, 1, 1) were chosen on 3 seeds run in fp32 on an AMD EPYC, beside
-  the earlier default's 3 seeds run in bf16 on an Intel Xeon (`latent-64`); the contrastive arm on the
-  strided encoder has one partial seed, so the two arms are not yet compared on it.
+- The pixel default (3-step targets, `strides-2211-n-step-3`) scores 473.4 over 3 seeds at 100k, 100k and 90k environment steps, below
+  DrQ's published 759; 5 seeds of it and of its contrastive-only arm decide the comparison. The paper's
+  batch of 128 lifted the earlier encoder's 3-seed mean from 376 to 499, on one seed (803); on the strided
+  encoder seed 1 reached 487. The paper's 84 px crop has not been run to 100k on this hardware.
+- A fresh clone's `make train` took 81.8 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), with
+  the one-step target, over the hour it is meant to take. That guest's step varies with its host: the
+  same configuration took 0.408 s and 0.244 s per step in two benchmark runs.
 - RoboKoop and contrastive-only were level over the curve with the earlier encoder (231.7 and 238.8),
-  where the prediction loss trains only the dynamics. The SPR-form latent loss (`self_predictive=True`)
+  where the prediction loss trains only the dynamics; the SPR-form latent loss (`self_predictive=True`)
   trains the encoder but was level too on two pixel seeds (curve mean 231.8). The linear probe ties the
-  returns to what the latents hold: the seed that reached 487 holds the pole's angular velocity
-  linearly (R^2 0.67), the one at 286 does not (-0.10). Whether the loss on the actor's head too
-  (`self_predictive_head=True`) makes the LQR's latent hold it is the open measurement.
+  returns to what the latents hold: its seed at 487 holds the pole's angular velocity linearly (R^2 0.67),
+  the one at 286 does not (-0.10); the loss on the actor's head too (`self_predictive_head=True`) has
+  one seed to 30k.
 - With mu fixed at -0.2, the learned modes end on the unit circle (max |lambda| 0.993-0.996): the
   spectrum cannot contract, where the dense model and the learnable-mu arm learned contracting modes.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
@@ -196,7 +192,7 @@ def compute_section() -> str:
                          f"{data.get('load_1min', 'not recorded')} | "
                          + " | ".join(f"{data['step_s'][s]:.3f}" for s in _PRECISION_SETTINGS) + " |")
         parts.append("\n".join(lines) + "\n")
-    for file, title, flag in (("step_cadence.json", "Cheaper step forms", "--cadence"),
+    for file, title, flag in (("step_cadence.json", "Other forms of the step", "--cadence"),
                               ("conv_strides.json", "Encoder strides and batch", "--strides")):
         if not (BENCH / file).exists():
             continue

@@ -174,6 +174,10 @@ CURL_CONV_STRIDES = (2, 1, 1, 1)
 #: Variants whose CPU-profile runs were made with those strides: on the ``cpu`` profile they pin them, as they were run.
 CPU_EARLIER_STRIDES = {*CPU_LATENT_256, "latent-64", "contrastive-latent-64", "batch-128", "latent-256-dt-1-32",
                        "self-predictive", "self-predictive-head"}
+#: Variants whose CPU-profile runs were made with one-step TD targets, the CPU profile's until its 3-step targets
+#: (``strides-2211-n-step-3``) became its default: on the ``cpu`` profile they pin ``n_step=1``, as they were run.
+CPU_ONE_STEP_TARGETS = {*CPU_EARLIER_STRIDES, "strides-2211", "strides-2211-batch-128", "strides-2211-drq-k2-m2",
+                        "strides-2211-84px-batch-128", "contrastive-strides-2211"}
 #: The arms of each experiment that describe the current defaults: its tables and main figure show these first.
 CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder": ["robokoop", "sac"],
                 "init_ablation": list(INIT_VARIANTS)}
@@ -185,8 +189,8 @@ ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", 
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
             ("ladder", "robokoop"): ("ladder", "per-loss-encoder"),
-            ("sample_efficiency", "robokoop"): ("sample_efficiency", "strides-2211"),
-            ("sample_efficiency", "contrastive"): ("sample_efficiency", "contrastive-strides-2211")}
+            ("sample_efficiency", "robokoop"): ("sample_efficiency", "strides-2211-n-step-3"),
+            ("sample_efficiency", "contrastive"): ("sample_efficiency", "contrastive-strides-2211-n-step-3")}
 
 
 def variant_spec(variant: str) -> dict:
@@ -196,12 +200,18 @@ def variant_spec(variant: str) -> dict:
 
 
 def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
-    """The encoder arguments a variant's CPU-profile runs were made with where that profile's default has changed
-    since (``CPU_LATENT_256``, ``CPU_EARLIER_STRIDES``); empty on the other profiles."""
+    """The arguments a variant's CPU-profile runs were made with where that profile's default has changed since
+    (``CPU_LATENT_256``, ``CPU_EARLIER_STRIDES``, ``CPU_ONE_STEP_TARGETS``), as a part of a spec (``features``,
+    ``hyper``) without the arguments the variant sets itself; empty on the other profiles."""
     if profile != "cpu":
         return {}
-    return {**({"features_dim": 256} if variant in CPU_LATENT_256 else {}),
-            **({"conv_strides": CURL_CONV_STRIDES} if variant in CPU_EARLIER_STRIDES else {})}
+    spec = variant_spec(variant)
+    pins = {"features": {**({"features_dim": 256} if variant in CPU_LATENT_256 else {}),
+                         **({"conv_strides": CURL_CONV_STRIDES} if variant in CPU_EARLIER_STRIDES else {})},
+            "hyper": {"n_step": 1} if variant in CPU_ONE_STEP_TARGETS else {}}
+    pins = {part: {key: value for key, value in values.items() if key not in spec.get(part, {})}
+            for part, values in pins.items()}
+    return {part: values for part, values in pins.items() if values}
 
 
 def describe_variant(variant: str, profile: str = "cpu") -> str:
@@ -210,7 +220,8 @@ def describe_variant(variant: str, profile: str = "cpu") -> str:
         return "SB3 SAC"
     changes = [f"{key}={value!r}" for part in ("hyper", "policy", "features") for key, value in variant_spec(variant).get(part, {}).items()]
     changes += [f"callback {key}={value!r}" for key, value in variant_spec(variant).get("callback", {}).items()]
-    changes += [f"{key}={value!r}" for key, value in earlier_cpu_profile_pins(variant, profile).items()]
+    changes += [f"{key}={value!r}" for values in earlier_cpu_profile_pins(variant, profile).values()
+                for key, value in values.items()]
     return ", ".join(changes) or "(default)"
 
 
@@ -249,8 +260,8 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
     else:
         algo = "robokoop"
         spec = variant_spec(variant)
-        if pins := earlier_cpu_profile_pins(variant, profile):
-            spec = {**spec, "features": {**pins, **spec.get("features", {})}}
+        spec = {**spec, **{part: {**pins, **spec.get(part, {})}
+                           for part, pins in earlier_cpu_profile_pins(variant, profile).items()}}
         entry.update(spec.get("hyper", {}))
         if spec.get("policy") or spec.get("features"):
             policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it

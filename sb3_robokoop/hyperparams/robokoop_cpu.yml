@@ -2,7 +2,8 @@
 # Changes from robokoop.yml: 72 px frames cropped to 64, rendered with a 1024 px shadow map, batch 64,
 # a 64-dim latent (32 complex modes; the paper's 256 learned less here, README), a second stride-2
 # convolution (conv_strides 2, 2, 1, 1: as good over 3 seeds at 0.46x the gradient step, README),
-# bf16 autocast, and channels_last convolutions. n_timesteps counts agent steps (see robokoop.yml).
+# 3-step TD targets (n_step 3: higher at 100k over 3 seeds at no cost per step, README), bf16 autocast, and
+# channels_last convolutions. n_timesteps counts agent steps (see robokoop.yml).
 
 default: &cpu
   policy: 'CnnPolicy'
@@ -13,6 +14,7 @@ default: &cpu
   batch_size: 64
   learning_rate: !!float 1e-3
   gamma: 0.99
+  n_step: 3  # the critic's target: a 3-step return (DrQ-v2's n), from the sequences the prediction loss samples
   tau: 0.01
   encoder_tau: 0.05
   ent_coef: 'auto_0.1'
