@@ -29,7 +29,7 @@ standard deviation (ddof 0).
 #: Open questions, kept short and impersonal; the measurements behind them are in the sections below.
 OPEN_QUESTIONS = """## Open questions
 
-- The pixel default (3-step targets, `strides-2211-n-step-3`) scores 473.4 over 3 seeds at 100k, 100k and 90k environment steps, below
+- The pixel default (3-step targets, `strides-2211-n-step-3`) scores 494.6 over 3 seeds at 100k environment steps, below
   DrQ's published 759; 5 seeds of it and of its contrastive-only arm decide the comparison. The paper's
   batch of 128 lifted the earlier encoder's 3-seed mean from 376 to 499, on one seed (803); on the strided
   encoder seed 1 reached 487. The paper's 84 px crop has not been run to 100k on this hardware.
