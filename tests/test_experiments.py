@@ -356,7 +356,9 @@ def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatc
     monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
     experiments.train("sample_efficiency", "robokoop", "cartpole-swingup", 1, 40_000, "cpu", 10_000, 10)
     folder = commands[0][commands[0].index("-f") + 1]
-    assert folder == str(tmp_path / "sample_efficiency" / "strides-2211" / "seed1")
+    standing_in = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]
+    assert standing_in != "robokoop"
+    assert folder == str(tmp_path / "sample_efficiency" / standing_in / "seed1")
     assert not (tmp_path / "sample_efficiency" / "robokoop").exists()
 
 
