@@ -33,9 +33,9 @@ OPEN_QUESTIONS = """## Open questions
   DrQ's published 759; 5 seeds of it and of its contrastive-only arm decide the comparison. The paper's
   batch of 128 lifted the earlier encoder's 3-seed mean from 376 to 499, on one seed (803); on the strided
   encoder seed 1 reached 487. The paper's 84 px crop has not been run to 100k on this hardware.
-- A fresh clone's `make train` took 81.8 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), with
-  the one-step target, over the hour it is meant to take. That guest's step varies with its host: the
-  same configuration took 0.408 s and 0.244 s per step in two benchmark runs.
+- A fresh clone's `make train` took 60.2 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), 12 s
+  over the hour it is meant to take (81.8 minutes in an earlier run with the one-step target). That guest's
+  step varies with its host: the same configuration took 0.408 s and 0.244 s per step in two benchmark runs.
 - RoboKoop and contrastive-only were level over the curve with the earlier encoder (231.7 and 238.8),
   where the prediction loss trains only the dynamics; the SPR-form latent loss (`self_predictive=True`)
   trains the encoder but was level too on two pixel seeds (curve mean 231.8). The linear probe ties the
