@@ -151,6 +151,9 @@ SHARED_ABLATIONS = {
     # ... and its contrastive-only arm (MLP actor, no prediction loss), with the same 3-step targets
     "contrastive-strides-2211-n-step-3": {"hyper": {"n_step": 3}, "policy": {"controller": "mlp"},
                                           "callback": {"prediction_coef": 0.0}, "features": {"conv_strides": (2, 2, 1, 1)}},
+    # ... with the actor and temperature stepped every second gradient step (CURL's cadence): 0.96x the step
+    "strides-2211-n-step-3-actor-every-2": {"hyper": {"n_step": 3, "actor_update_freq": 2},
+                                            "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
     "fp32": {"hyper": {"bf16": False}},
 }
