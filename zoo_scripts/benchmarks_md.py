@@ -29,8 +29,8 @@ standard deviation (ddof 0).
 #: Open questions, kept short and impersonal; the measurements behind them are in the sections below.
 OPEN_QUESTIONS = """## Open questions
 
-- The pixel default (3-step targets, `strides-2211-n-step-3`) scores 494.6 over 3 seeds at 100k environment steps, below
-  DrQ's published 759; 5 seeds of it and of its contrastive-only arm decide the comparison. The paper's
+- The pixel default (3-step targets, `strides-2211-n-step-3`) scores 508.7 over 5 seeds at 100k environment steps, below
+  DrQ's published 759; 5 seeds of its contrastive-only arm decide the comparison. The paper's
   batch of 128 lifted the earlier encoder's 3-seed mean from 376 to 499, on one seed (803); on the strided
   encoder seed 1 reached 487. The paper's 84 px crop has not been run to 100k on this hardware.
 - A fresh clone's `make train` took 60.2 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), 12 s
