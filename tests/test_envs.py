@@ -123,6 +123,23 @@ def test_state_snapshot_continues_the_episode_exactly(build):
             assert np.array_equal(first.reset()[0], second.reset()[0])
 
 
+@pytest.mark.parametrize("camera_id", [0, -1])
+def test_frames_are_dm_controls_physics_render_and_each_its_own_array(camera_id):
+    """The env's one camera draws what dm-control's ``physics.render`` draws, pixel for pixel, on every
+    step; a frame handed out earlier is not overwritten by the next."""
+    env = DMCPixels("cartpole", "swingup", height=40, width=56, action_repeat=8, camera_id=camera_id)
+    frames = [env.reset(seed=3)[0]]
+    expected = [env.physics.render(40, 56, camera_id=camera_id)]
+    for action in np.random.default_rng(0).uniform(-1, 1, (15, 1)):
+        frames.append(env.step(action)[0])
+        expected.append(env.physics.render(40, 56, camera_id=camera_id))
+    for frame, reference in zip(frames, expected):
+        assert frame.shape == (40, 56, 3) and frame.dtype == np.uint8
+        np.testing.assert_array_equal(frame, reference)
+    assert len({frame.tobytes() for frame in frames}) > 10  # the pole moves: the frames differ
+    env.close()
+
+
 def test_goal_image_reachable_through_wrappers():
     env = GaussianPixelNoise(gym.make("RoboKoop/cartpole-swingup-v0", **SMALL), std=0.1)
     assert env.get_wrapper_attr("goal_image")().shape == (48, 48, 3)

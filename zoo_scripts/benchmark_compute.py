@@ -6,6 +6,7 @@
     python zoo_scripts/benchmark_compute.py --allocator [--repeats 5]    # only 7.
     python zoo_scripts/benchmark_compute.py --cadence [--repeats 9]      # only 8.
     python zoo_scripts/benchmark_compute.py --strides [--repeats 9]      # only 9.
+    python zoo_scripts/benchmark_compute.py --render [--repeats 15]      # only 10.
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
@@ -27,18 +28,21 @@
    replaced, the actor and the temperature every second step, and the prediction loss on an eighth of the batch;
 9. the CPU profile's step with a second stride-2 convolution (``conv_strides=(2, 2, 1, 1)``) against
    CURL's strides, at batch 64 and 128, with DrQ's K = M = 2 crops and at the paper's 84 px crop, interleaved: what a
-   cheaper encoder pays for.
+   cheaper encoder pays for;
+10. a pixel observation drawn by dm-control's ``physics.render`` (a new camera and scene per call) against
+   ``DMCPixels``' one camera for every frame, at the CPU profile's 72 px and the paper's 100 px, interleaved.
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
 ``--step-parts`` writes benchmarks/step_parts.json; ``--allocator`` benchmarks/allocator.json; ``--cadence``
-benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json.
+benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json; ``--render`` benchmarks/render.json.
 No number is asserted anywhere: this script prints what it measures.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -210,6 +214,28 @@ def bench_step_parts(repeats: int) -> dict:
         before, after = result[name].values()
         result[name]["ratio"] = after / before
     return result
+
+
+def bench_render(repeats: int) -> dict:
+    """A frame from ``physics.render`` against the env's own camera, on the same physics state (medians, interleaved).
+
+    Both draw the cartpole the way the profiles do (72 px with a 1024 px shadow map, 100 px with dm-control's
+    2048 px one); the frames are checked to be equal before the clock starts.
+    """
+    rows = {}
+    for label, size, shadow in (("72 px, shadow_size=1024 (CPU profile)", 72, 1024), ("100 px, shadow map 2048 (paper)", 100, None)):
+        env = DMCPixels("cartpole", "swingup", height=size, width=size, action_repeat=8, shadow_size=shadow)
+        env.reset(seed=0)
+        env.step(np.array([0.5]))
+        if not np.array_equal(env.physics.render(size, size, camera_id=0), env._draw()):
+            raise RuntimeError("the env's camera and physics.render drew different frames")
+        times = _interleaved_medians({"physics.render (a camera per call)": functools.partial(env.physics.render, size, size, camera_id=0),
+                                      "DMCPixels (one camera)": env._draw}, 10 * repeats)
+        before, after = times.values()
+        rows[label] = {**times, "ratio": after / before, "saved_ms": 1e3 * (before - after)}
+        env.close()
+    return {"cpu": cpu_model_name(), "date": str(date.today()), "repeats": 10 * repeats,
+            "load_1min": round(os.getloadavg()[0], 1), "frame_s": rows}
 
 
 def allocator_child(setting: str, steps: int) -> None:
@@ -548,6 +574,7 @@ def main() -> None:
     parser.add_argument("--allocator", action="store_true", help="only glibc's default allocator against retain_freed_memory")
     parser.add_argument("--cadence", action="store_true", help="only the other step forms (n_step 1, actor cadence, predicted share)")
     parser.add_argument("--strides", action="store_true", help="only a second stride-2 convolution against CURL's strides")
+    parser.add_argument("--render", action="store_true", help="only dm-control's physics.render against the env's one camera")
     parser.add_argument("--allocator-child", choices=["default", "retained"], help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=15, help="gradient steps per round of --allocator")
     args = parser.parse_args()
@@ -555,26 +582,17 @@ def main() -> None:
         allocator_child(args.allocator_child, args.steps)
         return
     repeats = 3 if args.quick else args.repeats
-    if args.allocator:
-        result = bench_allocator(repeats, args.steps)
-        (OUT / "allocator.json").write_text(json.dumps(result, indent=1))
-        print(json.dumps(result, indent=1))
-        return
-    if args.cadence:
-        result = bench_cadence(repeats)
-        (OUT / "step_cadence.json").write_text(json.dumps(result, indent=1))
-        print(json.dumps(result, indent=1))
-        return
-    if args.strides:
-        result = bench_strides(repeats)
-        (OUT / "conv_strides.json").write_text(json.dumps(result, indent=1))
-        print(json.dumps(result, indent=1))
-        return
-    if args.step_parts:
-        result = bench_step_parts(repeats)
-        (OUT / "step_parts.json").write_text(json.dumps(result, indent=1))
-        print(json.dumps(result, indent=1))
-        return
+    single = {"allocator": (lambda: bench_allocator(repeats, args.steps), "allocator.json"),
+              "cadence": (lambda: bench_cadence(repeats), "step_cadence.json"),
+              "strides": (lambda: bench_strides(repeats), "conv_strides.json"),
+              "render": (lambda: bench_render(repeats), "render.json"),
+              "step_parts": (lambda: bench_step_parts(repeats), "step_parts.json")}
+    for flag, (bench, file_name) in single.items():
+        if getattr(args, flag):
+            result = bench()
+            (OUT / file_name).write_text(json.dumps(result, indent=1))
+            print(json.dumps(result, indent=1))
+            return
     if args.precision:
         result = bench_precision(repeats)
         folder = OUT / "precision"

@@ -95,9 +95,7 @@ class DMCPixels(gym.Env):
             dm_env.physics.model.vis.quality.offsamples = 0
         if shadow_size is not None:  # read when the first frame creates the rendering context
             dm_env.physics.model.vis.quality.shadowsize = check_int("shadow_size", shadow_size)
-        self._env = DmControlCompatibilityV0(
-            dm_env, render_mode="rgb_array", render_kwargs={"height": self.height, "width": self.width, "camera_id": self.camera_id}
-        )
+        self._env = DmControlCompatibilityV0(dm_env)  # frames come from this wrapper's own camera (_draw)
         self.physics = dm_env.physics
         if observation == "pixels":
             self.observation_space = spaces.Box(0, 255, (self.height, self.width, 3), dtype=np.uint8)
@@ -110,9 +108,23 @@ class DMCPixels(gym.Env):
         self._goal: np.ndarray | None = None
         self._last_frame: np.ndarray | None = None
         self._last_state: np.ndarray | None = None
+        self._camera = None  # dm_control.mujoco.Camera, made with the first frame
+
+    def _draw(self) -> np.ndarray:
+        """The camera's view of the physics as it is now: a new ``(height, width, 3)`` uint8 array.
+
+        One dm-control ``Camera`` draws every frame. ``physics.render`` builds a new one per call,
+        and building its scene (``MjvScene``) cost 3.5 ms of a 24 ms 72 px frame on a CPU renderer
+        (``benchmark_compute.py --render``). The frames are the same pixel for pixel.
+        """
+        if self._camera is None:
+            from dm_control.mujoco import Camera
+
+            self._camera = Camera(self.physics, height=self.height, width=self.width, camera_id=self.camera_id)
+        return np.array(self._camera.render(), dtype=np.uint8)  # a copy: the camera draws into one buffer
 
     def _render_frame(self) -> np.ndarray:
-        self._last_frame = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
+        self._last_frame = self._draw()
         return self._last_frame
 
     def _observe(self, state: dict[str, np.ndarray]) -> np.ndarray:
@@ -214,7 +226,7 @@ class DMCPixels(gym.Env):
         state = self.physics.get_state().copy()
         with self.physics.reset_context():
             configure()
-        frame = np.ascontiguousarray(self._env.render(), dtype=np.uint8)
+        frame = self._draw()
         with self.physics.reset_context():
             self.physics.set_state(state)
         return frame
@@ -248,6 +260,9 @@ class DMCPixels(gym.Env):
         self._last_frame, self._last_state, self.np_random = state["last_frame"], state.get("last_state"), state["np_random"]
 
     def close(self) -> None:
+        if self._camera is not None:
+            self._camera.scene.free()
+            self._camera = None
         self._env.close()
 
 
