@@ -410,3 +410,96 @@ def test_a_run_records_where_it_was_trained(tmp_path):
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=experiments.ROOT, capture_output=True, text=True).stdout.strip()
     assert [part["threads"] for part in parts] == [1, 2]
     assert all(part["commit"] == head and part["cpu"] == cpu_model_name() and part["torch"] == th.__version__ for part in parts)
+
+
+def _finished_sample_efficiency_run(root, variant: str, seed: int) -> dict[str, bytes]:
+    """A sample-efficiency run on disk that finished at 12 500 agent steps: evaluations every 1250 and its final
+    checkpoint (files of made-up bytes); returns the checkpoint files' contents."""
+    run = root / "sample_efficiency" / variant / f"seed{seed}"
+    folder = run / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    folder.mkdir(parents=True)
+    steps = np.arange(1250, 12_501, 1250)
+    np.savez(folder / "evaluations.npz", timesteps=steps, results=np.repeat(steps[:, None] / 100.0, 10, axis=1))
+    files = {"model": "step_12500.zip", "replay_buffer": "step_12500_replay_buffer.pkl", "training_state": "step_12500_state.pkl"}
+    (run / "checkpoints").mkdir()
+    contents = {}
+    for key, name in files.items():
+        contents[name] = f"{key} of seed {seed}".encode()
+        (run / "checkpoints" / name).write_bytes(contents[name])
+    (run / "checkpoints" / "latest.json").write_text(json.dumps({**files, "num_timesteps": 12_500, "history": [files]}))
+    return contents
+
+
+def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_checkpoint(tmp_path, monkeypatch):
+    """``long-budget`` copies the 100k run's final checkpoint for the zoo to resume from, trains to 62 500 agent steps
+    with evaluations every 6250, and its curve is that run's evaluations followed by its own."""
+    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    commands = []
+    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    monkeypatch.setattr(experiments, "summarise", lambda *args: None)
+    run_name = experiments.SAME_RUN["long_budget", "robokoop"][1]
+    contents = _finished_sample_efficiency_run(tmp_path, run_name, 0)
+    experiments.main(["long-budget", "--threads", "1"])
+    [cmd] = commands
+    option = {name: cmd[cmd.index(name) + 1] for name in ("-f", "-n", "--eval-freq", "--checkpoint-freq", "--seed")}
+    long_run = tmp_path / "long_budget" / run_name / "seed0"
+    assert option == {"-f": str(long_run), "-n": "62500", "--eval-freq": "6250", "--checkpoint-freq": "6250", "--seed": "0"}
+    for name, data in contents.items():
+        assert (long_run / "checkpoints" / name).read_bytes() == data
+    assert json.loads((long_run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 12_500
+    assert json.loads((long_run / "continued_from.json").read_text()) == {
+        "experiment": "sample_efficiency", "variant": run_name, "seed": 0, "agent_steps": 12_500}
+    # the resumed part evaluates from 150k on; the curve joins the 100k run's ten evaluations before it
+    own = long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    own.mkdir(parents=True)
+    np.savez(own / "evaluations.npz", timesteps=np.array([18_750, 25_000]), results=np.full((2, 10), 900.0))
+    joined = experiments.evaluations("long_budget", "robokoop", 0)
+    assert joined["timesteps"].tolist() == [*range(1250, 12_501, 1250), 18_750, 25_000]
+    assert joined["results"][:, 0].tolist() == [12.5 * k for k in range(1, 11)] + [900.0, 900.0]
+    # a second call resumes from the run's own checkpoints: nothing is copied over them again
+    (long_run / "checkpoints" / "step_12500.zip").write_bytes(b"trained on")
+    experiments.main(["long-budget", "--threads", "1"])
+    assert (long_run / "checkpoints" / "step_12500.zip").read_bytes() == b"trained on" and len(commands) == 2
+
+
+def test_the_long_budget_trains_from_the_start_without_the_100k_checkpoint(tmp_path, monkeypatch):
+    """A fresh clone has the 100k run's evaluations but not its (untracked) checkpoint: the long run starts at 0."""
+    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    commands = []
+    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    run_name = experiments.SAME_RUN["long_budget", "robokoop"][1]
+    _finished_sample_efficiency_run(tmp_path, run_name, 1)
+    for path in (tmp_path / "sample_efficiency" / run_name / "seed1" / "checkpoints").iterdir():
+        path.unlink()
+    experiments.train("long_budget", "robokoop", "cartpole-swingup", 1, 500_000, "cpu", 50_000, 10)
+    long_run = tmp_path / "long_budget" / run_name / "seed1"
+    assert len(commands) == 1 and not (long_run / "checkpoints").exists() and not (long_run / "continued_from.json").exists()
+    assert experiments.evaluations("long_budget", "robokoop", 1) is None
+
+
+def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figures(tmp_path, monkeypatch):
+    import argparse
+
+    from zoo_scripts import benchmarks_md
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
+    run_name = experiments.SAME_RUN["long_budget", "robokoop"][1]
+    folder = tmp_path / "runs" / "long_budget" / run_name / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    folder.mkdir(parents=True)
+    np.savez(folder / "evaluations.npz", timesteps=np.array([6250, 12_500, 13_750, 18_750]),
+             results=np.array([[400.0] * 10, [500.0] * 10, [510.0] * 10, [700.0] * 10]))
+    args = argparse.Namespace(env="cartpole-swingup", profile="cpu", **experiments.LONG_BUDGET_DEFAULTS, eval_episodes=10)
+    experiments.summarise("long_budget", ["robokoop"], args)
+    data = json.loads((tmp_path / "long_budget_cartpole-swingup.json").read_text())
+    assert data["published"] == {"DrQ (its paper)": [868, 10], "CURL (its paper)": [841, 45]}
+    assert data["paper"]["RoboKoop (paper)"] == [874, 1.7]
+    section = benchmarks_md.long_budget_section()
+    assert "| seed | 50k | 100k | 150k | 200k | 250k | 300k | 350k | 400k | 450k | 500k |" in section
+    assert "| 0 | 400.0 | 500.0 | 700.0 |  |  |  |  |  |  |  |" in section  # 110k is not a 50k mark
+    assert "CURL (its paper) 841 ± 45" in section and "RoboKoop (paper) 874 ± 1.7" in section

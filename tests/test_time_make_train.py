@@ -52,3 +52,15 @@ def test_a_new_timing_replaces_the_same_cpu_and_commit_only(tmp_path):
     add_record({"cpu": "A", "commit": "1", "train_s": 4.0}, path)
     assert [(r["cpu"], r["commit"], r["train_s"]) for r in json.loads(path.read_text())] == [
         ("B", "1", 2.0), ("A", "2", 3.0), ("A", "1", 4.0)]
+
+
+def test_the_targets_judge_each_cpu_by_its_latest_timing(tmp_path, monkeypatch):
+    """Timed in the order A 61.0, B 70.0, A 59.5: the targets say A met (59.5) and B missed; the older A row is gone."""
+    from zoo_scripts import benchmarks_md
+
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    for cpu, commit, minutes in [("A", "1", 61.0), ("B", "1", 70.0), ("A", "2", 59.5)]:
+        add_record({"cpu": cpu, "commit": commit, "native_bf16": False, "train_min": minutes}, tmp_path / "make_train.json")
+    rows = [line for line in benchmarks_md.targets_section(None, None).splitlines() if "make train" in line]
+    assert rows == ["| a fresh clone's `make train` alone <= 60 min (A, native bf16 False, 2) | 59.5 min | met |",
+                    "| a fresh clone's `make train` alone <= 60 min (B, native bf16 False, 1) | 70.0 min | missed |"]

@@ -33,9 +33,10 @@ OPEN_QUESTIONS = """## Open questions
   DrQ's published 759; 5 seeds of its contrastive-only arm decide the comparison. The paper's
   batch of 128 lifted the earlier encoder's 3-seed mean from 376 to 499, on one seed (803); on the strided
   encoder seed 1 reached 487. The paper's 84 px crop has not been run to 100k on this hardware.
-- A fresh clone's `make train` took 60.2 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), 12 s
-  over the hour it is meant to take (81.8 minutes in an earlier run with the one-step target). That guest's
-  step varies with its host: the same configuration took 0.408 s and 0.244 s per step in two benchmark runs.
+- A fresh clone's `make train` took 59.8 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), 10 s
+  within the hour it is meant to take (60.2 before the env drew every frame with one camera, 81.8 with the
+  one-step target). That guest's step varies with its host: the same configuration took 0.408 s and 0.244 s
+  per step in two benchmark runs, so the margin is not a guarantee.
 - RoboKoop and contrastive-only were level over the curve with the earlier encoder (231.7 and 238.8),
   where the prediction loss trains only the dynamics; the SPR-form latent loss (`self_predictive=True`)
   trains the encoder but was level too on two pixel seeds (curve mean 231.8). The linear probe ties the
@@ -298,9 +299,31 @@ def targets_section(pixels: dict | None, ladder: dict | None) -> str:
             lines.append(f"| pixels: RoboKoop above contrastive-only in the curve mean, by more than one standard error, 5 seeds | "
                          f"{row['curve_mean']:.1f} vs {contrastive['curve_mean']:.1f} ({gap:+.1f}; {len(row['seeds'])} and "
                          f"{len(contrastive['seeds'])} seeds) | {'missed' if gap <= 0 else 'not yet decided'} |")
-    for record in _make_train_records():
-        lines.append(f"| a fresh clone's `make train` alone <= 60 min ({record['cpu']}, native bf16 {record['native_bf16']}) | "
+    latest = {record["cpu"]: record for record in _make_train_records()}  # the records are in the order they were timed
+    for record in latest.values():
+        lines.append(f"| a fresh clone's `make train` alone <= 60 min ({record['cpu']}, native bf16 {record['native_bf16']}, "
+                     f"{record['commit']}) | "
                      f"{record['train_min']:.1f} min | {'met' if record['train_min'] <= 60 else 'missed'} |")
+    return "\n".join(lines) + "\n"
+
+
+def long_budget_section() -> str:
+    """The default arm to the long budget (``experiments.py long-budget``): its return at every 50k beside the 500k figures."""
+    data = _results("long_budget")
+    row = data and data["results"].get("robokoop")
+    if not row:
+        return ""
+    every, budget = data["eval_every_env_steps"], data["env_steps"]
+    steps = list(range(every, budget + 1, every))
+    references = {**data["paper"], **data["published"]}
+    lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
+             f"The default arm, {data['eval_episodes']} episodes every {every // 1000}k environment steps; the first 100k are its "
+             "sample-efficiency run's, continued from that run's final checkpoint. Published at 500k: "
+             + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
+             "| seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- |" + " --- |" * len(steps)]
+    for seed, curve in zip(row["seeds"], row["curves"]):
+        at = dict(zip(curve["env_steps"], curve["mean_return"]))
+        lines.append(f"| {seed} | " + " | ".join(f"{at[step]:.1f}" if step in at else "" for step in steps) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -334,8 +357,9 @@ def write_benchmarks_md() -> None:
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder)]
     commands = report_commands()
     parts += [experiment_section(name, data, commands, describe_variant) for name, data in experiments.items()]
-    parts += [probe_section(), make_train_section(), compute_section(), eigenspectrum_section(), robustness_section(),
-              retargeting_section(), OPEN_QUESTIONS, provenance_section(experiments)]
+    long_budget = {"long_budget": data} if (data := _results("long_budget")) else {}
+    parts += [long_budget_section(), probe_section(), make_train_section(), compute_section(), eigenspectrum_section(),
+              robustness_section(), retargeting_section(), OPEN_QUESTIONS, provenance_section({**experiments, **long_budget})]
     (ROOT / "BENCHMARKS.md").write_text("\n".join(part for part in parts if part))
 
 

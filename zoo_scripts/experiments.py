@@ -5,6 +5,7 @@
     python zoo_scripts/experiments.py init-ablation --seeds 0 1   # one arm: --variants init-learnable-random
     python zoo_scripts/experiments.py robustness --episodes 10
     python zoo_scripts/experiments.py ladder --seeds 0 1 2 --threads 1   # states: minutes, the loop to iterate on
+    python zoo_scripts/experiments.py long-budget --seeds 0 --threads 1  # the default to 500k env steps, across sessions
     python zoo_scripts/experiments.py summary     # publish the runs finished so far (also after each run)
     python zoo_scripts/experiments.py report
 
@@ -28,6 +29,12 @@ actor's diagnostics (LQR gain norm, |B|, dt, the pre-tanh mean's spread against 
 exploration std, each loss's gradient norm at the encoder's last layer) read from each run's
 TensorBoard log. Its ``LADDER_VARIANTS`` are one change each from the default.
 
+The long budget (``long-budget``) trains the default arm to 500k environment steps, evaluated every 50k, in
+benchmarks/runs/long_budget/. Where the sample-efficiency run of the same arm and seed has its final checkpoint
+on disk, the long run starts from a copy of it (``continued_from.json`` says which) instead of training its first
+100k again: a run resumes exactly, so it is the same run trained on, and its curve starts with that run's
+evaluations. Without that checkpoint (a fresh clone) it trains from the start.
+
 Every table and plot carries the task's random-action return (uniform actions, the same
 number of evaluation episodes): the level at which nothing was learned.
 """
@@ -37,6 +44,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -60,6 +68,10 @@ PAPER_100K = {
 }
 #: Published 100k-environment-step figures of the peers, from their own papers (84 px).
 PUBLISHED_100K = {"cartpole-swingup": {"DrQ (its paper)": (759, 92), "CURL (its paper)": (582, 146)}}
+#: The same table's 500k column.
+PAPER_500K = {"cartpole-swingup": {"RoboKoop (paper)": (874, 1.7), "To-KPM (paper)": (835, 17), "SAC state (paper)": (870, 7)}}
+#: Published 500k-environment-step figures of the peers, from their own papers (84 px).
+PUBLISHED_500K = {"cartpole-swingup": {"DrQ (its paper)": (868, 10), "CURL (its paper)": (841, 45)}}
 #: The paper's initialisation ablation table (return; budget and spread not stated there).
 PAPER_INIT_ABLATION = {
     "cartpole-swingup": {"init-constant-increasing (paper)": (874, None), "init-learnable-increasing (paper)": (155, None),
@@ -72,6 +84,7 @@ PAPER_REFERENCE = {
     "ladder": ({task: {k: v for k, v in rows.items() if k.startswith("SAC state")} for task, rows in PAPER_100K.items()},
                "the paper's table of returns at 100k environment steps (SAC from states)"),
     "sample_efficiency": (PAPER_100K, "the paper's table of returns at 100k environment steps, 84 px"),
+    "long_budget": (PAPER_500K, "the paper's table of returns at 500k environment steps, 84 px"),
     "init_ablation": (PAPER_INIT_ABLATION, "the paper's initialisation ablation table, 84 px (budget not stated)"),
 }
 VARIANTS = {
@@ -183,7 +196,11 @@ CPU_ONE_STEP_TARGETS = {*CPU_EARLIER_STRIDES, "strides-2211", "strides-2211-batc
                         "strides-2211-84px-batch-128", "contrastive-strides-2211"}
 #: The arms of each experiment that describe the current defaults: its tables and main figure show these first.
 CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder": ["robokoop", "sac"],
-                "init_ablation": list(INIT_VARIANTS)}
+                "init_ablation": list(INIT_VARIANTS), "long_budget": ["robokoop"]}
+#: ``long-budget``'s defaults: the default arm's seed 0 to 500k environment steps, evaluated every 50k.
+LONG_BUDGET_DEFAULTS = {"env_steps": 500_000, "eval_every": 50_000, "seeds": [0], "variants": ["robokoop"]}
+#: The experiment whose final checkpoint of the same arm and seed a long-budget run starts from, where it is on disk.
+LONG_BUDGET_SOURCE = "sample_efficiency"
 #: The few ablations drawn beside the default in each experiment's second figure.
 ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", "self-predictive", "strides-2211-batch-128",
                                          "strides-2211-n-step-3"],
@@ -193,7 +210,8 @@ ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", 
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
             ("ladder", "robokoop"): ("ladder", "per-loss-encoder"),
             ("sample_efficiency", "robokoop"): ("sample_efficiency", "strides-2211-n-step-3"),
-            ("sample_efficiency", "contrastive"): ("sample_efficiency", "contrastive-strides-2211-n-step-3")}
+            ("sample_efficiency", "contrastive"): ("sample_efficiency", "contrastive-strides-2211-n-step-3"),
+            ("long_budget", "robokoop"): ("long_budget", "strides-2211-n-step-3")}
 
 
 def variant_spec(variant: str) -> dict:
@@ -232,7 +250,8 @@ def report_commands() -> dict[str, str]:
     """The command that trains and publishes each experiment's runs, as the report names it."""
     return {"sample_efficiency": "python zoo_scripts/experiments.py sample-efficiency --seeds 0 1 2 --threads 1",
             "ladder": "python zoo_scripts/experiments.py ladder --seeds 0 1 2 --threads 1",
-            "init_ablation": "python zoo_scripts/experiments.py init-ablation --seeds 0"}
+            "init_ablation": "python zoo_scripts/experiments.py init-ablation --seeds 0",
+            "long_budget": "python zoo_scripts/experiments.py long-budget --seeds 0 --threads 1"}
 
 
 def env_id(task: str, profile: str = "cpu") -> str:
@@ -298,6 +317,11 @@ def evaluations(experiment: str, variant: str, seed: int) -> dict[str, np.ndarra
     evaluations are joined, a later part's evaluation replacing an earlier one at the same step.
     """
     by_step: dict[int, np.ndarray] = {}
+    source = continued_from(experiment, variant, seed)
+    if source is not None:  # the run this one continues, up to the checkpoint it started from
+        earlier = evaluations(source["experiment"], source["variant"], source["seed"])
+        if earlier is not None:
+            by_step.update({int(t): r for t, r in zip(earlier["timesteps"], earlier["results"]) if t <= source["agent_steps"]})
     for folder in _zoo_folders(experiment, variant, seed):
         if (folder / "evaluations.npz").exists():
             data = np.load(folder / "evaluations.npz")
@@ -306,6 +330,36 @@ def evaluations(experiment: str, variant: str, seed: int) -> dict[str, np.ndarra
         return evaluations(*SAME_RUN[experiment, variant], seed) if (experiment, variant) in SAME_RUN else None
     steps = sorted(by_step)
     return {"timesteps": np.array(steps), "results": np.stack([by_step[t] for t in steps])}
+
+
+def continued_from(experiment: str, variant: str, seed: int) -> dict | None:
+    """The run this one started from (``experiment``, ``variant``, ``seed`` and its ``agent_steps``), or None."""
+    path = run_dir(experiment, variant, seed) / "continued_from.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def start_from_source_checkpoint(experiment: str, variant: str, seed: int, agent_steps: int) -> bool:
+    """Copy the final checkpoint of ``LONG_BUDGET_SOURCE``'s run of the same variant and seed into this run's checkpoint
+    folder, for the zoo to resume from, if that run finished within ``agent_steps`` and this run has no checkpoint yet.
+
+    Records the source in ``continued_from.json``; returns whether the run starts from it.
+    """
+    log = run_dir(experiment, variant, seed)
+    source_log = run_dir(LONG_BUDGET_SOURCE, variant, seed)
+    manifest_path = source_log / "checkpoints" / "latest.json"
+    if (log / "checkpoints" / "latest.json").exists() or not manifest_path.exists():
+        return False
+    manifest = json.loads(manifest_path.read_text())
+    done = evaluations(LONG_BUDGET_SOURCE, variant, seed)
+    if manifest["num_timesteps"] > agent_steps or done is None or done["timesteps"].max() < manifest["num_timesteps"]:
+        return False
+    (log / "checkpoints").mkdir(parents=True, exist_ok=True)
+    for key in ("model", "replay_buffer", "training_state"):
+        shutil.copy2(source_log / "checkpoints" / manifest[key], log / "checkpoints" / manifest[key])
+    (log / "continued_from.json").write_text(json.dumps({"experiment": LONG_BUDGET_SOURCE, "variant": variant, "seed": seed,
+                                                          "agent_steps": manifest["num_timesteps"]}, indent=1))
+    shutil.copy2(manifest_path, log / "checkpoints" / "latest.json")  # last: a copy cut short leaves no manifest
+    return True
 
 
 def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, profile: str, eval_every_env_steps: int,
@@ -324,6 +378,8 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
     algo, config = variant_config(variant, task, profile, RUNS / experiment / "configs")
     log = run_dir(experiment, variant, seed)
     log.mkdir(parents=True, exist_ok=True)
+    if experiment == "long_budget" and start_from_source_checkpoint(experiment, variant, seed, agent_steps):
+        print(f"[continue] {experiment}/{variant}/seed{seed} from {LONG_BUDGET_SOURCE}'s final checkpoint", flush=True)
     # run from the repository root with relative paths, so the logs and configs the zoo writes name no machine's folders
     # (a run outside the repository, as in the tests, keeps its absolute paths)
     cmd = ["python", "zoo_scripts/train.py", "--algo", algo, "--env", env_id(task, profile), "-conf", _shown(config),
@@ -500,7 +556,7 @@ def summarise(experiment: str, variants: list[str], args) -> None:
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
-              "published": PUBLISHED_100K.get(args.env, {}) if experiment == "sample_efficiency" else {},
+              "published": {"sample_efficiency": PUBLISHED_100K, "long_budget": PUBLISHED_500K}.get(experiment, {}).get(args.env, {}),
               "same_run": {variant: "/".join(SAME_RUN[experiment, variant]) for variant in results
                            if (experiment, variant) in SAME_RUN},
               "random_return": random_action_return(args.env, args.eval_episodes)}
@@ -517,6 +573,11 @@ def summarise(experiment: str, variants: list[str], args) -> None:
                         BENCH / f"{experiment}_ablations_{args.env}.png", f"{title}, ablations")
 
 
+def cmd_long_budget(args) -> None:
+    """The default arm to the long budget (``--env-steps``, 500k), evaluated every ``--eval-every`` (50k)."""
+    cmd_sample_efficiency(args, experiment="long_budget")
+
+
 def cmd_ladder(args) -> None:
     """The state ladder: RoboKoop MlpPolicy variants against SB3 SAC MlpPolicy on ``<task>-state-v0``."""
     args.profile = "state"
@@ -530,6 +591,8 @@ def cmd_init_ablation(args) -> None:
 def cmd_summary(args) -> None:
     summarise("sample_efficiency", args.variants, args)
     summarise("init_ablation", list(INIT_VARIANTS), args)
+    if (RUNS / "long_budget").exists():
+        summarise("long_budget", CURRENT_ARMS["long_budget"], argparse.Namespace(**{**vars(args), **LONG_BUDGET_DEFAULTS}))
     if (RUNS / "ladder").exists():
         summarise("ladder", ["sac", *LADDER_VARIANTS], argparse.Namespace(**{**vars(args), "profile": "state"}))
 
@@ -685,7 +748,8 @@ def cmd_report(args) -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in ("sample-efficiency", "init-ablation", "ladder", "eigenspectrum", "robustness", "report", "summary"):
+    for name in ("sample-efficiency", "long-budget", "init-ablation", "ladder", "eigenspectrum", "robustness", "report",
+                 "summary"):
         p = sub.add_parser(name)
         p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -700,8 +764,10 @@ def main(argv=None) -> None:
         p.add_argument("--threads", type=int, default=-1,
                        help="torch threads per training run (-1: torch's default). On a 2-core machine two runs at 1 thread "
                             "each finish sooner than the same two runs one after the other at 2 threads")
+        if name == "long-budget":
+            p.set_defaults(**LONG_BUDGET_DEFAULTS)
     args = parser.parse_args(argv)
-    {"sample-efficiency": cmd_sample_efficiency, "init-ablation": cmd_init_ablation, "ladder": cmd_ladder,
+    {"sample-efficiency": cmd_sample_efficiency, "long-budget": cmd_long_budget, "init-ablation": cmd_init_ablation, "ladder": cmd_ladder,
      "eigenspectrum": cmd_eigenspectrum,
      "robustness": cmd_robustness, "report": cmd_report,
      "summary": cmd_summary}[args.command](args)
