@@ -867,3 +867,43 @@ def test_conv_strides_set_each_layers_stride_and_the_feature_map(strides, side):
     assert model._n_updates > 0
     keys = [conv.stride for conv in model.policy.key_encoder.convs if isinstance(conv, th.nn.Conv2d)]
     assert keys == [(s, s) for s in (strides or (2, 1, 1, 1))]
+
+
+@pytest.mark.parametrize("options", [{}, {"self_predictive": True}])
+def test_in_place_relus_train_bit_for_bit_as_out_of_place_ones(options):
+    """The encoders' ReLUs act in place; gradient steps from the same state and random draws leave every parameter
+    exactly where ReLUs that allocate their output leave it (the reference), with each loss reaching the encoder."""
+    import copy
+
+    from torch import nn
+
+    model = small_model(policy_kwargs={**SMALL_POLICY, **options}, learning_starts=40)
+    model.learn(60)
+    relus = [m for encoder in (model.policy.encoder, model.policy.key_encoder) for m in encoder.modules() if isinstance(m, nn.ReLU)]
+    assert relus and all(relu.inplace for relu in relus)
+    start = copy.deepcopy(model.policy.state_dict())
+    optimisers = [model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer, *(
+        o for o in (model.policy.auxiliary_optimizer, model.policy.koopman_optimizer, model.policy.self_predictive_optimizer)
+        if o is not None)]
+    optimiser_states = [copy.deepcopy(o.state_dict()) for o in optimisers]
+    log_ent_coef, n_updates = model.log_ent_coef.detach().clone(), model._n_updates
+
+    def trained(inplace: bool) -> list[th.Tensor]:
+        model.policy.load_state_dict(start)
+        for optimiser, state in zip(optimisers, optimiser_states):
+            optimiser.load_state_dict(copy.deepcopy(state))
+        with th.no_grad():
+            model.log_ent_coef.copy_(log_ent_coef)
+        model._n_updates = n_updates
+        for relu in relus:
+            relu.inplace = inplace
+        th.manual_seed(7)
+        np.random.seed(7)
+        model.train(gradient_steps=3, batch_size=16)
+        return [p.detach().clone() for p in model.policy.parameters()]
+
+    model.policy.load_state_dict(start)
+    initial = [p.detach().clone() for p in model.policy.encoder.parameters()]
+    reference, in_place = trained(False), trained(True)
+    assert not any(th.equal(a, b) for a, b in zip(initial, model.policy.encoder.parameters()))  # the steps moved the encoder
+    assert all(th.equal(a, b) for a, b in zip(reference, in_place))

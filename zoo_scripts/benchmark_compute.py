@@ -7,6 +7,7 @@
     python zoo_scripts/benchmark_compute.py --cadence [--repeats 9]      # only 8.
     python zoo_scripts/benchmark_compute.py --strides [--repeats 9]      # only 9.
     python zoo_scripts/benchmark_compute.py --render [--repeats 15]      # only 10.
+    python zoo_scripts/benchmark_compute.py --relu [--repeats 15]        # only 11.
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
@@ -30,12 +31,13 @@
    CURL's strides, at batch 64 and 128, with DrQ's K = M = 2 crops and at the paper's 84 px crop, interleaved: what a
    cheaper encoder pays for;
 10. a pixel observation drawn by dm-control's ``physics.render`` (a new camera and scene per call) against
-   ``DMCPixels``' one camera for every frame, at the CPU profile's 72 px and the paper's 100 px, interleaved.
+   ``DMCPixels``' one camera for every frame, at the CPU profile's 72 px and the paper's 100 px, interleaved;
+11. the CPU profile's gradient step with the encoders' ReLUs in place (the default) against out of place, interleaved.
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
 ``--step-parts`` writes benchmarks/step_parts.json; ``--allocator`` benchmarks/allocator.json; ``--cadence``
-benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json; ``--render`` benchmarks/render.json.
+benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json; ``--render`` benchmarks/render.json; ``--relu`` benchmarks/relu_inplace.json.
 No number is asserted anywhere: this script prints what it measures.
 """
 
@@ -236,6 +238,29 @@ def bench_render(repeats: int) -> dict:
         env.close()
     return {"cpu": cpu_model_name(), "date": str(date.today()), "repeats": 10 * repeats,
             "load_1min": round(os.getloadavg()[0], 1), "frame_s": rows}
+
+
+def bench_relu(repeats: int) -> dict:
+    """The CPU profile's gradient step with the encoders' ReLUs in place against out of place (medians, interleaved).
+
+    In the precision this CPU trains in (``bf16="auto"``); one model, its ReLU modules switched between the rounds.
+    """
+    native = cpu_has_native_bf16()[0]
+    model = robokoop_model({**CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], "bf16": native, "channels_last": True})
+    relus = [m for encoder in (model.policy.encoder, model.policy.key_encoder) for m in encoder.modules() if isinstance(m, nn.ReLU)]
+
+    def step(inplace: bool) -> float:
+        for relu in relus:
+            relu.inplace = inplace
+        start = time.perf_counter()
+        model.train(gradient_steps=1, batch_size=model.batch_size)
+        return time.perf_counter() - start
+
+    times = _interleaved_medians({"ReLU out of place": lambda: step(False), "ReLU in place (default)": lambda: step(True)}, repeats)
+    before, after = times.values()
+    return {"cpu": cpu_model_name(), "native_bf16": native, "torch_threads": th.get_num_threads(), "torch": th.__version__,
+            "date": str(date.today()), "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1),
+            "step_s": {**times, "ratio": after / before}}
 
 
 def allocator_child(setting: str, steps: int) -> None:
@@ -575,6 +600,7 @@ def main() -> None:
     parser.add_argument("--cadence", action="store_true", help="only the other step forms (n_step 1, actor cadence, predicted share)")
     parser.add_argument("--strides", action="store_true", help="only a second stride-2 convolution against CURL's strides")
     parser.add_argument("--render", action="store_true", help="only dm-control's physics.render against the env's one camera")
+    parser.add_argument("--relu", action="store_true", help="only the step with the encoders' ReLUs in place against out of place")
     parser.add_argument("--allocator-child", choices=["default", "retained"], help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=15, help="gradient steps per round of --allocator")
     args = parser.parse_args()
@@ -586,6 +612,7 @@ def main() -> None:
               "cadence": (lambda: bench_cadence(repeats), "step_cadence.json"),
               "strides": (lambda: bench_strides(repeats), "conv_strides.json"),
               "render": (lambda: bench_render(repeats), "render.json"),
+              "relu": (lambda: bench_relu(repeats), "relu_inplace.json"),
               "step_parts": (lambda: bench_step_parts(repeats), "step_parts.json")}
     for flag, (bench, file_name) in single.items():
         if getattr(args, flag):
