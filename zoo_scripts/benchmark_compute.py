@@ -37,7 +37,8 @@
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
 ``--step-parts`` writes benchmarks/step_parts.json; ``--allocator`` benchmarks/allocator.json; ``--cadence``
-benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json; ``--render`` benchmarks/render.json; ``--relu`` benchmarks/relu_inplace.json.
+benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json; ``--render`` benchmarks/render.json;
+``--relu`` benchmarks/relu_inplace.json.
 No number is asserted anywhere: this script prints what it measures.
 """
 
