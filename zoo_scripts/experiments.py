@@ -69,7 +69,7 @@ PAPER_100K = {
 #: Published 100k-environment-step figures of the peers, from their own papers (84 px).
 PUBLISHED_100K = {"cartpole-swingup": {"DrQ (its paper)": (759, 92), "CURL (its paper)": (582, 146)}}
 #: The same table's 500k column.
-PAPER_500K = {"cartpole-swingup": {"RoboKoop (paper)": (874, 1.7), "To-KPM (paper)": (835, 17), "SAC state (paper)": (870, 7)}}
+PAPER_500K = {"cartpole-swingup": {"RoboKoop (paper)": (874, 1.7)}}
 #: Published 500k-environment-step figures of the peers, from their own papers (84 px).
 PUBLISHED_500K = {"cartpole-swingup": {"DrQ (its paper)": (868, 10), "CURL (its paper)": (841, 45)}}
 #: The paper's initialisation ablation table (return; budget and spread not stated there).
