@@ -31,15 +31,13 @@ OPEN_QUESTIONS = """## Open questions
 
 - The pixel default (3-step targets, `strides-2211-n-step-3`) scores 508.7 over 5 seeds at 100k environment steps, below
   DrQ's published 759. Its contrastive-only arm is level with it on seed 0 (562.7 against 624.4; curve mean 296.7
-  against 294.5); seeds 1-4 decide the comparison. The paper's batch of 128 lifted the earlier encoder's 3-seed mean
-  from 376 to 499; the paper's 84 px crop has not been run to 100k on this hardware.
-- A fresh clone's `make train` took 59.8 minutes on a 2-core AMD EPYC of family 23, model 1 (Zen 1), 10 s within the
-  hour (60.2 before the env drew every frame with one camera). That guest's step varies with its host (0.408 s and
-  0.244 s for the same step in two benchmark runs), so the margin is not a guarantee.
-- The SPR-form latent loss (`self_predictive=True`) trains the encoder but was level over the curve on two pixel
-  seeds (231.8).
-- With mu fixed at -0.2, the learned modes end on the unit circle (max |lambda| 0.993-0.996): the
-  spectrum cannot contract, where the dense model and the learnable-mu arm learned contracting modes.
+  against 294.5); seeds 1-4 decide the comparison. The paper's 84 px crop has not been run to 100k here.
+- `make train` took 59.8 minutes on the Zen 1 EPYC, 10 s within the hour; that guest's step varies with its host
+  (0.408 s and 0.244 s for the same step in two benchmark runs), so the margin is not a guarantee.
+- The SPR-form latent loss (`self_predictive=True`) trains the encoder but was level on two pixel seeds (curve
+  mean 231.8).
+- With mu fixed at -0.2, the modes end on the unit circle (max |lambda| 0.993-0.996), where the dense
+  model and the learnable-mu arm learned contracting modes.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
   CURL-style code counts in agent steps (1.2M environment steps at action repeat 8).
 """
@@ -312,8 +310,8 @@ def long_budget_section() -> str:
     steps = list(range(every, budget + 1, every))
     references = {**data["paper"], **data["published"]}
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
-             f"The default, {data['eval_episodes']} episodes every {every // 1000}k env steps, continued from its 100k run's final "
-             "checkpoint. At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
+             f"The default, {data['eval_episodes']} episodes every {every // 1000}k env steps, from its 100k run's final checkpoint. "
+             "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
              "| seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- |" + " --- |" * len(steps)]
     for seed, curve in zip(row["seeds"], row["curves"]):
         at = dict(zip(curve["env_steps"], curve["mean_return"]))
