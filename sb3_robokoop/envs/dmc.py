@@ -114,8 +114,8 @@ class DMCPixels(gym.Env):
         """The camera's view of the physics as it is now: a new ``(height, width, 3)`` uint8 array.
 
         One dm-control ``Camera`` draws every frame. ``physics.render`` builds a new one per call,
-        and building its scene (``MjvScene``) cost 3.5 ms of a 24 ms 72 px frame on a CPU renderer
-        (``benchmark_compute.py --render``). The frames are the same pixel for pixel.
+        and building its scene (``MjvScene``) cost 3.2 ms of an 18.1 ms 72 px frame on a CPU renderer
+        (``benchmark_compute.py --render``, ``benchmarks/render.json``). The frames are the same pixel for pixel.
         """
         if self._camera is None:
             from dm_control.mujoco import Camera
