@@ -105,6 +105,39 @@ def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run
     assert regenerated.get("n_step", 1) == ran_with.get("n_step", 1)  # RoboKoop's n_step defaults to 1
 
 
+def _pairs(text: str) -> dict[str, str]:
+    """The ``key=value`` pairs of a report cell (tuples kept whole)."""
+    import re
+
+    return dict(re.findall(r"(\w+)=(\([^)]*\)|[^,;]+)", text))
+
+
+def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_trained_with(tmp_path):
+    """Each ablation row of BENCHMARKS.md's pixel table, with the pins its mark stands for, names the latent size, the
+    encoder strides and the TD target's n of the config its runs were trained with (the committed YAML); a row without
+    a mark was trained with today's CPU-profile values of the three."""
+    import re
+
+    section = (ROOT / "BENCHMARKS.md").read_text().split("## Sample efficiency")[1].split("\n## ")[0]
+    legend = dict(re.findall(r"\[([a-z])\] ([^;\n]+?)(?:;|\.\n)", section.split("Run under an earlier default")[1]))
+    today = next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", "cpu", tmp_path)[1]
+                                     .read_text()).values()))
+    configs = ROOT / "benchmarks" / "runs" / "sample_efficiency" / "configs"
+    rows = re.findall(r"^\| ([\w.-]+) \| ([^|]+?)(?: \[([a-z])\])? \| \d", section.split("Ablations and")[1], re.M)
+    checked = 0
+    for variant, change, mark in rows:
+        if not (configs / f"{variant}_cartpole-swingup_cpu.yml").is_file():
+            continue
+        ran_with = next(iter(yaml.safe_load((configs / f"{variant}_cartpole-swingup_cpu.yml").read_text()).values()))
+        named = {**_pairs(change), **(_pairs(legend[mark]) if mark else {})}
+        for key, read in [("features_dim", lambda e: eval(e["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]
+                           .get("features_dim", 256)), ("conv_strides", _conv_strides), ("n_step", lambda e: e.get("n_step", 1))]:
+            expected = named.get(key, repr(read(today)))
+            assert repr(read(ran_with)) == expected, (variant, key)
+        checked += 1
+    assert checked >= 20 and set(legend) == {"a", "b", "c"}
+
+
 def test_the_cpu_profile_has_a_second_stride_2_convolution_and_3_step_targets_and_the_paper_profile_neither(tmp_path):
     entries = {profile: next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", profile,
                                                                             tmp_path / profile)[1].read_text()).values()))

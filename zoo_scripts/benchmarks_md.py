@@ -79,11 +79,12 @@ def _score(row: dict) -> str:
     return f"{row['final_mean']:.1f} (1 seed)"
 
 
-def _reached(row: dict, budget: int) -> str:
+def _reached(row: dict, budget: int, note: str = " (stopped or running)") -> str:
+    """The budget, or the steps each seed reached followed by ``note`` where one fell short of it."""
     steps = row["final_env_steps"]
     if min(steps) >= budget:
         return f"{budget // 1000}k"
-    return ", ".join(f"{s // 1000}k" for s in steps) + " (stopped or running)"
+    return ", ".join(f"{s // 1000}k" for s in steps) + note
 
 
 def _iqm(row: dict) -> str:
@@ -129,8 +130,8 @@ def summary_section(pixels: dict | None, ladder: dict | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def experiment_section(name: str, data: dict, commands: dict[str, str], describe) -> str:
-    from zoo_scripts.experiments import CURRENT_ARMS
+def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
+    from zoo_scripts.experiments import CURRENT_ARMS, describe_pins, describe_variant
 
     budget = data["env_steps"]
     current = [v for v in CURRENT_ARMS[name] if v in data["results"]]
@@ -155,10 +156,20 @@ def experiment_section(name: str, data: dict, commands: dict[str, str], describe
     if others:
         lines += ["", "Ablations and superseded variants (each one change from the default of its time):", "",
                   "| variant | change | seeds | reached | return at the end | curve mean |", "| --- | --- | --- | --- | --- | --- |"]
+        pin_marks: dict[str, str] = {}  # the earlier defaults kept, each under one mark: [a], [b], ...
         for variant in others:
             row = data["results"][variant]
-            lines.append(f"| {variant} | {describe(variant, data['profile'])} | {len(row['seeds'])} | {_reached(row, budget)} | "
+            change = describe_variant(variant)
+            if pins := describe_pins(variant, data["profile"]):
+                change += f" [{pin_marks.setdefault(pins, chr(ord('a') + len(pin_marks)))}]"
+            lines.append(f"| {variant} | {change} | {len(row['seeds'])} | {_reached(row, budget, note='')} | "
                          f"{_score(row)} | {row['curve_mean']:.1f} |")
+        if pin_marks:
+            lines += ["", "Run under an earlier default of the profile, which it keeps: "
+                      + "; ".join(f"[{mark}] {pins}" for pins, mark in pin_marks.items()) + "."]
+        if any(min(data["results"][v]["final_env_steps"]) < budget for v in others):
+            lines += ["", f"A variant that did not reach {budget // 1000}k lists the steps each seed reached: stopped by "
+                      "the budget rule or still training."]
         ablations = BENCH / f"{name}_ablations_{data['task']}.png"
         if ablations.exists():
             lines += ["", f"![{name} ablations](benchmarks/{ablations.name})"]
@@ -342,13 +353,13 @@ def make_train_section() -> str:
 
 
 def write_benchmarks_md() -> None:
-    from zoo_scripts.experiments import describe_variant, report_commands
+    from zoo_scripts.experiments import report_commands
 
     experiments = {name: data for name in ("sample_efficiency", "ladder", "init_ablation") if (data := _results(name))}
     pixels, ladder = experiments.get("sample_efficiency"), experiments.get("ladder")
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder)]
     commands = report_commands()
-    parts += [experiment_section(name, data, commands, describe_variant) for name, data in experiments.items()]
+    parts += [experiment_section(name, data, commands) for name, data in experiments.items()]
     long_budget = {"long_budget": data} if (data := _results("long_budget")) else {}
     parts += [long_budget_section(), probe_section(), make_train_section(), compute_section(), eigenspectrum_section(),
               robustness_section(), retargeting_section(), OPEN_QUESTIONS, provenance_section({**experiments, **long_budget})]

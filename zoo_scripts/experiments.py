@@ -235,15 +235,20 @@ def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
     return {part: values for part, values in pins.items() if values}
 
 
-def describe_variant(variant: str, profile: str = "cpu") -> str:
-    """A variant's change on ``profile`` as ``key=value`` pairs, for the report's tables."""
+def describe_variant(variant: str) -> str:
+    """A variant's own change as ``key=value`` pairs, for the report's tables."""
     if variant == "sac":
         return "SB3 SAC"
     changes = [f"{key}={value!r}" for part in ("hyper", "policy", "features") for key, value in variant_spec(variant).get(part, {}).items()]
     changes += [f"callback {key}={value!r}" for key, value in variant_spec(variant).get("callback", {}).items()]
-    changes += [f"{key}={value!r}" for values in earlier_cpu_profile_pins(variant, profile).values()
-                for key, value in values.items()]
     return ", ".join(changes) or "(default)"
+
+
+def describe_pins(variant: str, profile: str = "cpu") -> str:
+    """The earlier defaults a variant's runs on ``profile`` keep (``earlier_cpu_profile_pins``) as ``key=value``
+    pairs; empty where it was run on the current default."""
+    return ", ".join(f"{key}={value!r}" for values in earlier_cpu_profile_pins(variant, profile).values()
+                     for key, value in values.items())
 
 
 def report_commands() -> dict[str, str]:
