@@ -11,7 +11,7 @@
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
-   configuration (100 -> 84 px, batch 128, fp32) and at the CPU profile (72 -> 64, batch 64, bf16);
+   configuration (100 -> 84 px, batch 128, fp32) and at the CPU profile (72 -> 64, batch 64, bf16 where native);
 2. latent prediction cost for horizons 5..512: spectral (Vandermonde, FFT), dense Koopman,
    MLP, GRU and Transformer dynamics of the same width: multiply-accumulates and wall time;
 3. replay memory per transition and sampling time against SB3's ReplayBuffer;
@@ -75,13 +75,15 @@ from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
 from sb3_robokoop.robokoop.robokoop import soft_update
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
+#: The CPU profile's step as it trains: bf16 where the CPU computes it natively, float32 elsewhere (``bf16="auto"``).
+CPU_PROFILE = "CPU profile (72->64 px, batch 64, bf16 where native)"
 CONFIGS = {
     "paper (100->84 px, batch 128, fp32)": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=0.25,
                                                 features=256),
     "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0,
                                                  features=256),
-    "CPU profile (72->64 px, batch 64, bf16)": dict(size=72, crop=64, batch=64, bf16=True, channels_last=True, fraction=0.25,
-                                                    features=64, strides=(2, 2, 1, 1), n_step=3),
+    CPU_PROFILE: dict(size=72, crop=64, batch=64, bf16="auto", channels_last=True, fraction=0.25, features=64,
+                      strides=(2, 2, 1, 1), n_step=3),
 }
 
 
@@ -178,7 +180,7 @@ def _interleaved_medians(candidates: dict, repeats: int) -> dict[str, float]:
 def bench_step_parts(repeats: int) -> dict:
     """Each replaced part of the CPU profile's agent step against the form it replaced (medians, interleaved)."""
     th.manual_seed(0)
-    model = robokoop_model(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"])
+    model = robokoop_model(CONFIGS[CPU_PROFILE])
     policy = model.policy
     pairs = [(policy.critic.q_parameters(), policy.critic_target.q_parameters(), model.tau),
              (list(policy.encoder.parameters()), list(policy.key_encoder.parameters()), model.encoder_tau)]
@@ -247,7 +249,7 @@ def bench_relu(repeats: int) -> dict:
     In the precision this CPU trains in (``bf16="auto"``); one model, its ReLU modules switched between the rounds.
     """
     native = cpu_has_native_bf16()[0]
-    model = robokoop_model({**CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], "bf16": native, "channels_last": True})
+    model = robokoop_model(CONFIGS[CPU_PROFILE])
     relus = [m for encoder in (model.policy.encoder, model.policy.key_encoder) for m in encoder.modules() if isinstance(m, nn.ReLU)]
 
     def step(inplace: bool) -> float:
@@ -269,7 +271,7 @@ def allocator_child(setting: str, steps: int) -> None:
     retained = setting == "retained" and retain_freed_memory()
     th.set_num_threads(1)
     th.manual_seed(0)
-    cfg = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=cpu_has_native_bf16()[0])  # as bf16="auto" resolves
+    cfg = CONFIGS[CPU_PROFILE]
     model = robokoop_model(cfg)
     for _ in range(3):
         model._gradient_step(cfg["batch"])
@@ -321,7 +323,7 @@ def _against_default(steps: dict[str, float], repeats: int) -> dict:
 
 def bench_precision(repeats: int) -> dict:
     """The CPU profile's RoboKoop step in fp32 / bf16 x channels_last off / on, interleaved, medians."""
-    profile, models = CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], {}
+    profile, models = CONFIGS[CPU_PROFILE], {}
     for bf16 in (False, True):
         for channels_last in (False, True):
             th.manual_seed(0)
@@ -340,7 +342,7 @@ def bench_cadence(repeats: int) -> dict:
     ``actor_update_freq=2``) and the prediction loss on an eighth of the batch instead of a quarter. bf16 as the
     profile's ``auto`` resolves it on this CPU. Seconds per gradient step, the mean of two consecutive steps (one with
     and one without the actor at cadence 2)."""
-    profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=cpu_has_native_bf16()[0])
+    profile = CONFIGS[CPU_PROFILE]
     variants = {"default (3-step targets, actor every step, 1/4 of the batch predicted)": {},
                 "one-step target (the earlier default)": {"n_step": 1},
                 "actor and temperature every 2nd step": {"actor_update_freq": 2},
@@ -365,7 +367,7 @@ def bench_strides(repeats: int) -> dict:
     """The CPU profile's step (bf16 as ``auto`` resolves it here) with CURL's strides, the profile's earlier default,
     and with its second stride-2 convolution, at batch 64 and 128, interleaved; seconds per gradient step and the
     ratio to CURL's strides."""
-    profile = dict(CONFIGS["CPU profile (72->64 px, batch 64, bf16)"], bf16=cpu_has_native_bf16()[0])
+    profile = CONFIGS[CPU_PROFILE]
     variants = {"strides 2, 1, 1, 1; batch 64 (CURL's; the earlier default)": {"strides": (2, 1, 1, 1)},
                 "strides 2, 2, 1, 1; batch 64 (the default)": {"strides": (2, 2, 1, 1)},
                 "strides 2, 1, 1, 1; batch 128": {"strides": (2, 1, 1, 1), "batch": 128},
@@ -634,7 +636,7 @@ def main() -> None:
     report = {
         "date": str(date.today()),
         "machine": f"{cpu_model_name()} (native bf16: {cpu_has_native_bf16()[0]}), {th.get_num_threads()} torch threads, "
-                   f"torch {th.__version__}",
+                   f"torch {th.__version__}, 1-minute load {os.getloadavg()[0]:.1f} at the start",
         "command": "python zoo_scripts/benchmark_compute.py" + (" --quick" if args.quick else f" --repeats {repeats}"),
         "gradient_step": bench_gradient_steps(repeats),
         "prediction": bench_prediction(repeats, horizons),

@@ -181,8 +181,7 @@ def compute_section() -> str:
     compute = BENCH / "compute.md"
     if compute.exists():
         parts.append("## Compute (`python zoo_scripts/benchmark_compute.py`)\n\n"
-                     + "Its CPU-profile row used the 256-real latent the profile had then (the per-CPU precision table below "
-                       "measures the current one); the ratios, taken side by side in one run, are what the targets read.\n\n"
+                     + "The ratios, taken side by side in one run, are what the targets read.\n\n"
                      + compute.read_text()
                      + "\n![prediction cost](benchmarks/prediction_cost.png)\n")
     precision = sorted((BENCH / "precision").glob("*.json"))
