@@ -150,9 +150,6 @@ SHARED_ABLATIONS = {
     # ... with DrQ's averaging over K = M = 2 crops, at batch 64
     "strides-2211-drq-k2-m2": {"hyper": {"target_augmentations": 2, "critic_augmentations": 2},
                                "features": {"conv_strides": (2, 2, 1, 1)}},
-    # ... at the paper's 84 px crop, from 92 px frames (the CPU profile's +-4 px shift)
-    "strides-2211-84px-batch-128": {"hyper": {"batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024}},
-                                    "features": {"conv_strides": (2, 2, 1, 1), "crop_size": 84}},
     # contrastive-only (MLP actor, no prediction loss) with the second stride-2 convolution: the contrastive arm's runs
     "contrastive-strides-2211": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0},
                                  "features": {"conv_strides": (2, 2, 1, 1)}},
@@ -167,6 +164,16 @@ SHARED_ABLATIONS = {
     # ... with the actor and temperature stepped every second gradient step (CURL's cadence): 0.96x the step
     "strides-2211-n-step-3-actor-every-2": {"hyper": {"n_step": 3, "actor_update_freq": 2},
                                             "features": {"conv_strides": (2, 2, 1, 1)}},
+    # ... with DrQ's averaging over K = M = 2 crops: about 1.5x the step (benchmarks/conv_strides.json)
+    "strides-2211-n-step-3-drq-k2-m2": {"hyper": {"n_step": 3, "target_augmentations": 2, "critic_augmentations": 2},
+                                        "features": {"conv_strides": (2, 2, 1, 1)}},
+    # ... at the paper's 84 px crop from 92 px frames (the CPU profile's +-4 px shift) and batch 128: about 3.4x the step
+    "strides-2211-n-step-3-84px-batch-128": {
+        "hyper": {"n_step": 3, "batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024}},
+        "features": {"conv_strides": (2, 2, 1, 1), "crop_size": 84}},
+    # ... with the SPR-form latent loss, in which the Koopman rollout trains the encoder
+    "strides-2211-n-step-3-self-predictive": {"hyper": {"n_step": 3}, "policy": {"self_predictive": True},
+                                              "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
     "fp32": {"hyper": {"bf16": False}},
 }
@@ -193,7 +200,7 @@ CPU_EARLIER_STRIDES = {*CPU_LATENT_256, "latent-64", "contrastive-latent-64", "b
 #: Variants whose CPU-profile runs were made with one-step TD targets, the CPU profile's until its 3-step targets
 #: (``strides-2211-n-step-3``) became its default: on the ``cpu`` profile they pin ``n_step=1``, as they were run.
 CPU_ONE_STEP_TARGETS = {*CPU_EARLIER_STRIDES, "strides-2211", "strides-2211-batch-128", "strides-2211-drq-k2-m2",
-                        "strides-2211-84px-batch-128", "contrastive-strides-2211"}
+                        "contrastive-strides-2211"}
 #: The arms of each experiment that describe the current defaults: its tables and main figure show these first.
 CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder": ["robokoop", "sac"],
                 "init_ablation": list(INIT_VARIANTS), "long_budget": ["robokoop"]}
