@@ -536,3 +536,35 @@ def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figure
     assert "| seed | 50k | 100k | 150k | 200k | 250k | 300k | 350k | 400k | 450k | 500k |" in section
     assert "| 0 | 400.0 | 500.0 | 700.0 |  |  |  |  |  |  |  |" in section  # 110k is not a 50k mark
     assert "CURL (its paper) 841 ± 45" in section and "RoboKoop (paper) 874 ± 1.7" in section
+
+
+def test_the_contrastive_target_is_the_paired_curve_mean_difference_against_its_standard_error():
+    """The target compares the two arms seed by seed: the mean over the seeds both ran to the budget of the difference
+    of their curve means, against scipy's standard error of the mean of those differences; a seed one arm has not
+    run, or has not run to the budget, is left out, and below 5 seeds nothing is decided."""
+    from zoo_scripts.benchmarks_md import targets_section
+
+    rng = np.random.default_rng(0)
+    steps = [10_000 * k for k in range(1, 11)]
+
+    def arm(seeds, shift, short=()):
+        curves = [{"env_steps": steps[:5] if seed in short else steps, "mean_return": (rng.uniform(100, 200, 10) + shift)
+                   [:5 if seed in short else 10].tolist()} for seed in seeds]
+        finals = [c["mean_return"][-1] for c in curves]
+        return {"seeds": list(seeds), "curves": curves, "final_mean": float(np.mean(finals)),
+                "curve_mean": float(np.mean([np.mean(c["mean_return"]) for c in curves])), "final_env_steps": [c["env_steps"][-1] for c in curves]}
+
+    robokoop, contrastive = arm(range(6), 40.0, short=(5,)), arm([0, 1, 2, 3, 4, 5, 7], 0.0)
+    seeds, gap, error = experiments.paired_curve_mean_difference(robokoop, contrastive, 100_000)
+    differences = [np.mean(robokoop["curves"][s]["mean_return"]) - np.mean(contrastive["curves"][s]["mean_return"]) for s in range(5)]
+    assert seeds == [0, 1, 2, 3, 4]
+    assert gap == pytest.approx(np.mean(differences)) and error == pytest.approx(stats.sem(differences))
+    pixels = {"results": {"robokoop": robokoop, "contrastive": contrastive}, "env_steps": 100_000}
+    line = next(row for row in targets_section(pixels, None).splitlines() if "contrastive-only" in row)
+    assert line.endswith(f"| {gap:+.1f} ± {error:.1f} (standard error) on the seeds both ran (0, 1, 2, 3, 4) | "
+                         f"{'met' if gap > error else 'missed'} |")
+    assert gap > error  # a 40-point shift over noise of +-50 per evaluation: met
+    behind = {**pixels, "results": {"robokoop": robokoop, "contrastive": arm(range(5), 80.0)}}
+    assert next(row for row in targets_section(behind, None).splitlines() if "contrastive-only" in row).endswith("| missed |")
+    four = {**pixels, "results": {"robokoop": robokoop, "contrastive": arm([0, 1, 2, 3], 0.0)}}
+    assert next(row for row in targets_section(four, None).splitlines() if "contrastive-only" in row).endswith("| not yet 5 seeds |")

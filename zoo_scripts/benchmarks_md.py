@@ -283,6 +283,8 @@ def retargeting_section() -> str:
 
 def targets_section(pixels: dict | None, ladder: dict | None) -> str:
     """The project's targets with the figure that decides each, read from the same files as the tables."""
+    from zoo_scripts.experiments import paired_curve_mean_difference
+
     lines = ["## Targets", "", "| target | measured | status |", "| --- | --- | --- |"]
     if ladder and {"robokoop", "sac"} <= set(ladder["results"]):
         robokoop, sac = ladder["results"]["robokoop"], ladder["results"]["sac"]
@@ -298,10 +300,11 @@ def targets_section(pixels: dict | None, ladder: dict | None) -> str:
                          f"({len(row['seeds'])} seeds) | {status} |")
         contrastive = pixels["results"].get("contrastive")
         if contrastive:
-            gap = row["curve_mean"] - contrastive["curve_mean"]
+            seeds, gap, error = paired_curve_mean_difference(row, contrastive, pixels["env_steps"])
+            status = "not yet 5 seeds" if len(seeds) < 5 else ("met" if gap > error else "missed")
+            error_text = "" if error is None else f" ± {error:.1f} (standard error)"
             lines.append(f"| pixels: RoboKoop above contrastive-only in the curve mean, by more than one standard error, 5 seeds | "
-                         f"{row['curve_mean']:.1f} vs {contrastive['curve_mean']:.1f} ({gap:+.1f}; {len(row['seeds'])} and "
-                         f"{len(contrastive['seeds'])} seeds) | {'missed' if gap <= 0 else 'not yet decided'} |")
+                         f"{gap:+.1f}{error_text} on the seeds both ran ({', '.join(map(str, seeds))}) | {status} |")
     latest = {record["cpu"]: record for record in _make_train_records()}  # the records are in the order they were timed
     for record in latest.values():
         lines.append(f"| a fresh clone's `make train` alone <= 60 min ({record['cpu']}, native bf16 {record['native_bf16']}, "

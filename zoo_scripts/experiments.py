@@ -504,6 +504,23 @@ def iqm_with_interval(run_scores, reps: int = 2000, seed: int = 0) -> tuple[floa
     return point, float(low), float(high)
 
 
+def paired_curve_mean_difference(first: dict, second: dict, budget: int) -> tuple[list[int], float, float | None]:
+    """The seeds that both arms ran to ``budget``, the mean over them of the first arm's curve mean minus the
+    second's (each curve's mean over its evaluations: the area under it), and the standard error of that mean
+    difference (the sample std of the per-seed differences over sqrt(n); None below two seeds)."""
+    def curve_means(row: dict) -> dict[int, float]:
+        return {seed: float(np.mean(curve["mean_return"])) for seed, curve in zip(row["seeds"], row["curves"])
+                if curve["env_steps"][-1] >= budget}
+
+    a, b = curve_means(first), curve_means(second)
+    seeds = sorted(set(a) & set(b))
+    differences = np.array([a[seed] - b[seed] for seed in seeds])
+    if not seeds:
+        return [], float("nan"), None
+    error = float(differences.std(ddof=1) / np.sqrt(len(seeds))) if len(seeds) > 1 else None
+    return seeds, float(differences.mean()), error
+
+
 def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -> dict:
     """Learning curves and final scores of every finished (or partial) run."""
     repeat, out = ACTION_REPEAT[task], {}
