@@ -552,7 +552,8 @@ def test_the_contrastive_target_is_the_paired_curve_mean_difference_against_its_
                    [:5 if seed in short else 10].tolist()} for seed in seeds]
         finals = [c["mean_return"][-1] for c in curves]
         return {"seeds": list(seeds), "curves": curves, "final_mean": float(np.mean(finals)),
-                "curve_mean": float(np.mean([np.mean(c["mean_return"]) for c in curves])), "final_env_steps": [c["env_steps"][-1] for c in curves]}
+                "curve_mean": float(np.mean([np.mean(c["mean_return"]) for c in curves])),
+                "final_env_steps": [c["env_steps"][-1] for c in curves]}
 
     robokoop, contrastive = arm(range(6), 40.0, short=(5,)), arm([0, 1, 2, 3, 4, 5, 7], 0.0)
     seeds, gap, error = experiments.paired_curve_mean_difference(robokoop, contrastive, 100_000)
