@@ -1,6 +1,7 @@
 """The experiment harness of zoo_scripts/experiments.py: variant configs, statistics, robustness evaluation."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -107,8 +108,6 @@ def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run
 
 def _pairs(text: str) -> dict[str, str]:
     """The ``key=value`` pairs of a report cell (tuples kept whole)."""
-    import re
-
     return dict(re.findall(r"(\w+)=(\([^)]*\)|[^,;]+)", text))
 
 
@@ -116,8 +115,6 @@ def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_tr
     """Each ablation row of BENCHMARKS.md's pixel table, with the pins its mark stands for, names the latent size, the
     encoder strides and the TD target's n of the config its runs were trained with (the committed YAML); a row without
     a mark was trained with today's CPU-profile values of the three."""
-    import re
-
     section = (ROOT / "BENCHMARKS.md").read_text().split("## Sample efficiency")[1].split("\n## ")[0]
     legend = dict(re.findall(r"\[([a-z])\] ([^;\n]+?)(?:;|\.\n)", section.split("Run under an earlier default")[1]))
     today = next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", "cpu", tmp_path)[1]

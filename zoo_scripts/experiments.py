@@ -514,9 +514,9 @@ def paired_curve_mean_difference(first: dict, second: dict, budget: int) -> tupl
 
     a, b = curve_means(first), curve_means(second)
     seeds = sorted(set(a) & set(b))
-    differences = np.array([a[seed] - b[seed] for seed in seeds])
     if not seeds:
         return [], float("nan"), None
+    differences = np.array([a[seed] - b[seed] for seed in seeds])
     error = float(differences.std(ddof=1) / np.sqrt(len(seeds))) if len(seeds) > 1 else None
     return seeds, float(differences.mean()), error
 
