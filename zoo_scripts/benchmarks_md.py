@@ -32,7 +32,7 @@ OPEN_QUESTIONS = """## Open questions
 - The pixel default (3-step targets, `strides-2211-n-step-3`) scores 508.7 over 5 seeds at 100k environment steps, below
   DrQ's published 759. Its contrastive-only arm is ahead on seeds 0-1 (562.7 and 649.9 against 624.4 and 459.9;
   curve mean 345.8 against 275.5). The paper's 84 px crop has not been run to 100k here.
-- `make train` took 59.8 minutes on the Zen 1 EPYC, 10 s within the hour; that guest's step varies with its host
+- `make train` took 58.6 minutes on the Zen 1 EPYC (ddb4d7e), 84 s within the hour; that guest's step varies with its host
   (0.408 s and 0.244 s for the same step in two benchmark runs), so the margin is not a guarantee.
 - The SPR-form latent loss (`self_predictive=True`) trains the encoder but was level on two pixel seeds (curve
   mean 231.8).
