@@ -248,7 +248,6 @@ def bench_relu(repeats: int) -> dict:
 
     In the precision this CPU trains in (``bf16="auto"``); one model, its ReLU modules switched between the rounds.
     """
-    native = cpu_has_native_bf16()[0]
     model = robokoop_model(CONFIGS[CPU_PROFILE])
     relus = [m for encoder in (model.policy.encoder, model.policy.key_encoder) for m in encoder.modules() if isinstance(m, nn.ReLU)]
 
@@ -260,10 +259,7 @@ def bench_relu(repeats: int) -> dict:
         return time.perf_counter() - start
 
     times = _interleaved_medians({"ReLU out of place": lambda: step(False), "ReLU in place (default)": lambda: step(True)}, repeats)
-    before, after = times.values()
-    return {"cpu": cpu_model_name(), "native_bf16": native, "torch_threads": th.get_num_threads(), "torch": th.__version__,
-            "date": str(date.today()), "repeats": repeats, "load_1min": round(os.getloadavg()[0], 1),
-            "step_s": {**times, "ratio": after / before}}
+    return {**_against_default(times, repeats), "date": str(date.today())}
 
 
 def allocator_child(setting: str, steps: int) -> None:
