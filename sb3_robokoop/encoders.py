@@ -9,7 +9,8 @@ second half as the imaginary parts of n complex Koopman modes.
 
 Both encoders split into ``trunk`` (convolutions, or the hidden layers) and ``project`` (the
 head: Linear + LayerNorm), so an actor can own a head on the detached trunk features
-(``actor_features="own_head"``, CURL's and To-KPM's routing).
+(``actor_features="own_head"``, CURL's and To-KPM's routing). ``make_head`` builds that head, with
+ReLU hidden layers before its Linear where asked (``latent_head``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,20 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from sb3_robokoop.augment import center_crop
+
+
+def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
+    """Linear + LayerNorm to the ``features_dim`` reals of the latent, after ReLU hidden layers of ``hidden_dims``.
+
+    Without hidden layers it is CURL's head. With them, an actor's own head lifts the trunk features nonlinearly
+    before the LayerNorm: an LQR acting on that latent then controls through a learned nonlinear observable of the
+    trunk, where a plain Linear + LayerNorm leaves its mean ``-K y + k`` nearly linear in the trunk features.
+    """
+    layers: list[nn.Module] = []
+    for width in hidden_dims:
+        layers += [nn.Linear(in_features, width), nn.ReLU()]
+        in_features = width
+    return nn.Sequential(*layers, nn.Linear(in_features, features_dim), nn.LayerNorm(features_dim))
 
 
 class KoopmanCnnEncoder(BaseFeaturesExtractor):
@@ -66,7 +81,7 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         self.convs = nn.Sequential(*layers, nn.Flatten())
         with th.no_grad():
             n_flat = self.convs(th.zeros(1, channels, crop_size, crop_size)).shape[1]
-        self.head = nn.Sequential(nn.Linear(n_flat, features_dim), nn.LayerNorm(features_dim))
+        self.head = latent_head(n_flat, features_dim)
         if channels_last:
             self.convs.to(memory_format=th.channels_last)
 
@@ -107,9 +122,9 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
     def project(self, trunk_features: th.Tensor) -> th.Tensor:
         return self.head(trunk_features)
 
-    def make_head(self) -> nn.Module:
-        """A new, independently initialised head of the same shape (Linear + LayerNorm), for the actor's own latent."""
-        return nn.Sequential(nn.Linear(self.head[0].in_features, self.features_dim), nn.LayerNorm(self.features_dim))
+    def make_head(self, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
+        """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``)."""
+        return latent_head(self.head[0].in_features, self.features_dim, hidden_dims)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         return self.project(self.trunk(observations))
@@ -145,9 +160,9 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
     def project(self, trunk_features: th.Tensor) -> th.Tensor:
         return self.net[-2:](trunk_features)
 
-    def make_head(self) -> nn.Module:
-        """A new, independently initialised head of the same shape (Linear + LayerNorm), for the actor's own latent."""
-        return nn.Sequential(nn.Linear(self.net[-2].in_features, self.features_dim), nn.LayerNorm(self.features_dim))
+    def make_head(self, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
+        """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``)."""
+        return latent_head(self.net[-2].in_features, self.features_dim, hidden_dims)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         return self.project(self.trunk(observations))

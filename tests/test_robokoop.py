@@ -93,6 +93,39 @@ def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr(ac
     np.testing.assert_allclose(action, low + 0.5 * (expected.numpy() + 1.0) * (high - low), rtol=1e-5, atol=1e-5)
 
 
+def test_actor_head_arch_lifts_the_trunk_through_relu_layers_before_the_lqr_and_survives_save_load(tmp_path):
+    """``actor_head_arch=[16, 12]``: the actor's head is Linear-ReLU-Linear-ReLU-Linear-LayerNorm on the trunk, its
+    output (computed here by hand in NumPy from its weights) is the latent the LQR acts on, the actor loss trains its
+    first layer, and a saved model rebuilds the same head and actions."""
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_head_arch": [16, 12]})
+    head = model.policy.actor.koopman_head
+    linears = [m for m in head if isinstance(m, th.nn.Linear)]
+    assert [type(m).__name__ for m in head] == ["Linear", "ReLU", "Linear", "ReLU", "Linear", "LayerNorm"]
+    assert [(m.in_features, m.out_features) for m in linears][1:] == [(16, 12), (12, 32)]
+    first_before = linears[0].weight.detach().clone()
+    model.learn(70)
+    assert not th.equal(first_before, linears[0].weight)  # the actor loss reaches the hidden layer
+
+    obs = model.env.reset()
+    with th.no_grad():
+        trunk = model.policy.encoder.trunk(th.as_tensor(obs).float() / 255.0).numpy().astype(np.float64)
+        gain, offset = (t.numpy().astype(np.float64) for t in model.policy.actor.lqr_gains())
+    (w1, b1), (w2, b2), (w3, b3) = [(m.weight.detach().numpy().astype(np.float64), m.bias.detach().numpy()) for m in linears]
+    x = np.maximum(np.maximum(trunk @ w1.T + b1, 0.0) @ w2.T + b2, 0.0) @ w3.T + b3
+    norm = head[-1]
+    y = (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + norm.eps)
+    y = y * norm.weight.detach().numpy() + norm.bias.detach().numpy()
+    low, high = model.action_space.low, model.action_space.high
+    expected = low + 0.5 * (np.tanh(offset - y @ gain.T) + 1.0) * (high - low)
+    action = model.predict(obs, deterministic=True)[0]
+    np.testing.assert_allclose(action, expected, rtol=1e-4, atol=1e-5)
+
+    model.save(tmp_path / "lifted")
+    loaded = RoboKoop.load(tmp_path / "lifted", device="cpu")
+    assert loaded.policy.koopman_options["actor_head_arch"] == [16, 12]
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], action)
+
+
 def _prediction_loss(model, batch, seed):
     """L_pred of one batch, the random crops drawn from ``seed``."""
     th.manual_seed(seed)
@@ -229,7 +262,9 @@ def test_auxiliary_losses_can_be_configured_or_switched_off():
 
 
 @pytest.mark.parametrize("kwargs", [dict(dynamics="dense"), dict(controller="mlp"), dict(mu_init="learnable", omega_init="random"),
-                                    dict(actor_features="own_head"), dict(actor_features="latent_head"), dict(control="per_step")])
+                                    dict(actor_features="own_head"), dict(actor_features="latent_head"), dict(control="per_step"),
+                                    dict(actor_features="latent_head", actor_head_arch=[16]),
+                                    dict(actor_head_arch=[16], self_predictive=True, self_predictive_head=True)])
 def test_variants_train(kwargs):
     model = small_model(policy_kwargs={**SMALL_POLICY, **kwargs}, diagnostics_interval=5)
     model.learn(70)
@@ -478,6 +513,10 @@ def test_bad_hyperparameters_name_themselves():
                           (dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": True, "actor_features": "shared"}),
                            "needs an actor head"),
                           (dict(policy_kwargs={**SMALL_POLICY, "dynamics": "sparse"}), "dynamics"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "actor_head_arch": [64, 0]}), "actor_head_arch must be a list"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "actor_head_arch": 1024}), "actor_head_arch must be a list"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "actor_head_arch": [64], "actor_features": "shared"}),
+                           "actor_head_arch needs an actor head"),
                           (dict(policy_kwargs={**SMALL_POLICY, "lqr_horizon": 0}), "lqr_horizon")]:
         with pytest.raises(ValueError, match=match):
             small_model(**kwargs)

@@ -174,6 +174,10 @@ SHARED_ABLATIONS = {
     # ... with the SPR-form latent loss, in which the Koopman rollout trains the encoder
     "strides-2211-n-step-3-self-predictive": {"hyper": {"n_step": 3}, "policy": {"self_predictive": True},
                                               "features": {"conv_strides": (2, 2, 1, 1)}},
+    # ... with a ReLU hidden layer of 1024 in the actor's head: the LQR's mean, linear in the head's latent, acts on a
+    # nonlinear lift of the trunk, as the contrastive arm's MLP actor (two hidden layers of 1024) does
+    "strides-2211-n-step-3-lifted-head": {"hyper": {"n_step": 3}, "policy": {"actor_head_arch": [1024]},
+                                          "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
     "fp32": {"hyper": {"bf16": False}},
 }

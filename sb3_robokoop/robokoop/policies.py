@@ -45,7 +45,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
 from sb3_robokoop.augment import multiplicative_noise, random_crop
-from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlpEncoder
+from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlpEncoder, latent_head
 from sb3_robokoop.initialisation import WEIGHT_INITS, orthogonal_init_
 from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 from sb3_robokoop.self_predictive import SelfPredictiveHead
@@ -258,6 +258,10 @@ class RoboKoopPolicy(SACPolicy):
         ``"latent_head"``: the actor's own Linear + LayerNorm over the encoder's detached latent
         (2n inputs instead of the trunk's, 20000 at 64 px: the critic-shaped latent re-mapped
         for linear control, at a 1/80 of the head's cost).
+    :param actor_head_arch: widths of ReLU hidden layers in the actor's own head, before its Linear + LayerNorm
+        (default none: CURL's and To-KPM's head). The LQR's mean ``-K y + k`` is linear in the head's latent y, so
+        with no hidden layer the policy is a linear map of the trunk features up to the LayerNorm; hidden layers let
+        the actor loss learn a nonlinear lift for the LQR to act on. Needs an actor head.
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
@@ -322,6 +326,7 @@ class RoboKoopPolicy(SACPolicy):
         r_init: float = 1.0,
         controller: str = "lqr",
         actor_features: str = "own_head",
+        actor_head_arch: list[int] | tuple[int, ...] = (),
         koopman_lr: float = 1e-3,
         encoder_lr: float | None = None,
         encoder_updates: str = "per_loss",
@@ -345,6 +350,13 @@ class RoboKoopPolicy(SACPolicy):
                            ("self_predictive_head", self_predictive_head)):
             if not isinstance(flag, bool):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
+        if not isinstance(actor_head_arch, (list, tuple)) or not all(
+                isinstance(width, int) and not isinstance(width, bool) and width >= 1 for width in actor_head_arch):
+            raise ValueError(f"actor_head_arch must be a list of positive layer widths (e.g. [1024], or [] for none), "
+                             f"got {actor_head_arch!r}")
+        if actor_head_arch and actor_features == "shared":
+            raise ValueError("actor_head_arch needs an actor head (actor_features 'own_head' or 'latent_head'); with "
+                             f"actor_features='shared' there is no head to give hidden layers, got {list(actor_head_arch)}")
         if self_predictive_head and not self_predictive:
             raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
         if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
@@ -362,7 +374,8 @@ class RoboKoopPolicy(SACPolicy):
                                  f"{observation_space}; scale float images to uint8, or use MlpPolicy for flat vectors")
         self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init, dt_range=dt_range,
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
-                                    actor_features=actor_features, koopman_lr=koopman_lr, encoder_lr=encoder_lr,
+                                    actor_features=actor_features, actor_head_arch=list(actor_head_arch),
+                                    koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
                                     self_predictive=self_predictive, self_predictive_head=self_predictive_head,
                                     exploration_std=exploration_std, weight_init=weight_init,
@@ -443,12 +456,13 @@ class RoboKoopPolicy(SACPolicy):
                 encoder_params + head_params + self.self_predictive.trainable_parameters(), lr=encoder_lr, **optimizer_kwargs)
 
     def _make_actor_head(self, actor_features: str) -> nn.Module | None:
-        """The actor's own Linear + LayerNorm: on the trunk (``own_head``), on the latent (``latent_head``), or none."""
+        """The actor's own head (``actor_head_arch``'s hidden layers, Linear + LayerNorm): on the trunk
+        (``own_head``), on the latent (``latent_head``), or none."""
+        hidden_dims = tuple(self.koopman_options["actor_head_arch"])
         if actor_features == "own_head":
-            return self.encoder.make_head()
+            return self.encoder.make_head(hidden_dims)
         if actor_features == "latent_head":
-            features_dim = self.encoder.features_dim
-            return nn.Sequential(nn.Linear(features_dim, features_dim), nn.LayerNorm(features_dim))
+            return latent_head(self.encoder.features_dim, self.encoder.features_dim, hidden_dims)
         return None
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
