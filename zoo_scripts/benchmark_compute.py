@@ -108,7 +108,7 @@ def robokoop_model(cfg: dict, controller: str = "lqr") -> RoboKoop:
                      buffer_size=2000, bf16=cfg["bf16"], prediction_batch_fraction=cfg["fraction"], device="cpu", seed=0,
                      n_step=cfg.get("n_step", 1),
                      target_augmentations=cfg.get("augmentations", 1), critic_augmentations=cfg.get("augmentations", 1),
-                     policy_kwargs=dict(controller=controller,
+                     policy_kwargs=dict(controller=controller, **cfg.get("policy", {}),
                                         features_extractor_kwargs=dict(crop_size=cfg["crop"], channels_last=cfg["channels_last"],
                                                                        features_dim=cfg["features"],
                                                                        conv_strides=cfg.get("strides"))))
@@ -359,6 +359,27 @@ def bench_cadence(repeats: int) -> dict:
                                                  repeats), repeats)
 
 
+def bench_actor_forms(repeats: int) -> dict:
+    """The CPU profile's step against the forms of its latent and actor that the experiments compare, interleaved: the
+    SPR-form latent loss (``self_predictive=True``, one more encoder backward and Adam step), a ReLU hidden layer of
+    1024 in the actor's head (``actor_head_arch=[1024]``) and the contrastive-only arm's MLP actor with no prediction
+    loss (``controller="mlp"``, the auxiliary callback's ``prediction_coef=0``, as that arm trains). Seconds per
+    gradient step and the ratio to the default."""
+    profile = CONFIGS[CPU_PROFILE]
+    variants = {"default (LQR on Linear + LayerNorm head)": {},
+                "SPR-form latent loss (self_predictive=True)": {"policy": {"self_predictive": True}},
+                "head with a 1024 ReLU layer (actor_head_arch=[1024])": {"policy": {"actor_head_arch": [1024]}},
+                "contrastive-only (MLP actor, no prediction loss)": {"controller": "mlp", "prediction_coef": 0.0}}
+    models = {}
+    for name, change in variants.items():
+        th.manual_seed(0)
+        models[name] = robokoop_model({**profile, "policy": change.get("policy", {})}, change.get("controller", "lqr"))
+        if "prediction_coef" in change:
+            models[name].aux_callback.prediction_coef = change["prediction_coef"]
+    return _against_default(_interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"])
+                                                  for name, model in models.items()}, repeats), repeats)
+
+
 def bench_strides(repeats: int) -> dict:
     """The CPU profile's step (bf16 as ``auto`` resolves it here) with CURL's strides, the profile's earlier default,
     and with its second stride-2 convolution, at batch 64 and 128, interleaved; seconds per gradient step and the
@@ -598,6 +619,8 @@ def main() -> None:
     parser.add_argument("--allocator", action="store_true", help="only glibc's default allocator against retain_freed_memory")
     parser.add_argument("--cadence", action="store_true", help="only the other step forms (n_step 1, actor cadence, predicted share)")
     parser.add_argument("--strides", action="store_true", help="only a second stride-2 convolution against CURL's strides")
+    parser.add_argument("--actor-forms", action="store_true",
+                        help="only the SPR-form loss, a hidden layer in the actor's head and the MLP actor against the default")
     parser.add_argument("--render", action="store_true", help="only dm-control's physics.render against the env's one camera")
     parser.add_argument("--relu", action="store_true", help="only the step with the encoders' ReLUs in place against out of place")
     parser.add_argument("--allocator-child", choices=["default", "retained"], help=argparse.SUPPRESS)
@@ -610,6 +633,7 @@ def main() -> None:
     single = {"allocator": (lambda: bench_allocator(repeats, args.steps), "allocator.json"),
               "cadence": (lambda: bench_cadence(repeats), "step_cadence.json"),
               "strides": (lambda: bench_strides(repeats), "conv_strides.json"),
+              "actor_forms": (lambda: bench_actor_forms(repeats), "actor_forms.json"),
               "render": (lambda: bench_render(repeats), "render.json"),
               "relu": (lambda: bench_relu(repeats), "relu_inplace.json"),
               "step_parts": (lambda: bench_step_parts(repeats), "step_parts.json")}

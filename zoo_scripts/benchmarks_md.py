@@ -30,12 +30,11 @@ standard deviation (ddof 0).
 OPEN_QUESTIONS = """## Open questions
 
 - The pixel default (3-step targets, `strides-2211-n-step-3`) scores 508.7 over 5 seeds at 100k environment steps, below
-  DrQ's published 759. Its contrastive-only arm is ahead on seeds 0-1 (562.7 and 649.9 against 624.4 and 459.9;
-  curve mean 345.8 against 275.5). The paper's 84 px crop has not been run to 100k here.
+  DrQ's published 759. Contrastive-only scores 557.9 on the same seeds, ahead in the curve mean by 60.9 ± 61.6 (paired).
+- The SPR-form latent loss on that default (`strides-2211-n-step-3-self-predictive`, 1.03x the step) scores 775.2 on
+  seeds 0-2 (curve mean 420.9; the default 494.6 and 268.6, contrastive-only 688.1 and 398.0): seeds 3-4 decide it.
 - `make train` took 58.6 minutes on the Zen 1 EPYC (ddb4d7e), 84 s within the hour; that guest's step varies with its host
   (0.408 s and 0.244 s for the same step in two benchmark runs), so the margin is not a guarantee.
-- The SPR-form latent loss (`self_predictive=True`) trains the encoder but was level on two pixel seeds (curve
-  mean 231.8).
 - With mu fixed at -0.2, the modes end on the unit circle (max |lambda| 0.993-0.996), where the dense
   model and the learnable-mu arm learned contracting modes.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
@@ -92,8 +91,14 @@ def _iqm(row: dict) -> str:
     return f"{row['final_iqm']:.1f}" + ("" if low is None else f" [{low:.1f}, {high:.1f}]")
 
 
+#: Why runs on the two EPYC generations are pooled: the same float32 AVX2 arithmetic, checked on one run.
+SAME_ARITHMETIC = ("The EPYCs of family 23 (Zen 1) and 25 (Zen 3) compute alike: `strides-2211-n-step-3` seed 4, re-run "
+                   "at its commit on the second, gave the first's 10 training and 10 evaluation returns to the last digit "
+                   "over its first 10k env steps.")
+
+
 def provenance_section(experiments: dict[str, dict]) -> str:
-    lines = ["## Provenance", "", "| experiment | variants | last commit | CPU | torch | threads | load |",
+    lines = ["## Provenance", "", SAME_ARITHMETIC, "", "| experiment | variants | last commit | CPU | torch | threads | load |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, data in experiments.items():
         groups: dict[tuple, list[str]] = {}
