@@ -49,6 +49,7 @@ from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlp
 from sb3_robokoop.initialisation import WEIGHT_INITS, orthogonal_init_
 from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 from sb3_robokoop.self_predictive import SelfPredictiveHead
+from sb3_robokoop.validation import check_int
 
 LOG_STD_BOUNDS = (-10.0, 2.0)
 DYNAMICS = ("spectral", "dense")
@@ -350,13 +351,13 @@ class RoboKoopPolicy(SACPolicy):
                            ("self_predictive_head", self_predictive_head)):
             if not isinstance(flag, bool):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
-        if not isinstance(actor_head_arch, (list, tuple)) or not all(
-                isinstance(width, int) and not isinstance(width, bool) and width >= 1 for width in actor_head_arch):
+        if not isinstance(actor_head_arch, (list, tuple)):
             raise ValueError(f"actor_head_arch must be a list of positive layer widths (e.g. [1024], or [] for none), "
                              f"got {actor_head_arch!r}")
+        actor_head_arch = [check_int(f"actor_head_arch[{i}]", width) for i, width in enumerate(actor_head_arch)]
         if actor_head_arch and actor_features == "shared":
             raise ValueError("actor_head_arch needs an actor head (actor_features 'own_head' or 'latent_head'); with "
-                             f"actor_features='shared' there is no head to give hidden layers, got {list(actor_head_arch)}")
+                             f"actor_features='shared' there is no head to give hidden layers, got {actor_head_arch}")
         if self_predictive_head and not self_predictive:
             raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
         if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
@@ -374,7 +375,7 @@ class RoboKoopPolicy(SACPolicy):
                                  f"{observation_space}; scale float images to uint8, or use MlpPolicy for flat vectors")
         self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init, dt_range=dt_range,
                                     control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
-                                    actor_features=actor_features, actor_head_arch=list(actor_head_arch),
+                                    actor_features=actor_features, actor_head_arch=actor_head_arch,
                                     koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
                                     self_predictive=self_predictive, self_predictive_head=self_predictive_head,
