@@ -33,7 +33,7 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
     # the profile's 3-step target, except in the variants whose runs were made with one-step targets
     assert entry["n_step"] == (1 if variant in ("init-constant-random", "robokoop-shared", "robokoop-joint") else 3)
     policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the zoo evaluates this string the same way
-    expected = {"dense": {"dynamics": "dense"}, "contrastive": {"controller": "mlp"},
+    expected = {"dense": {"dynamics": "dense"}, "contrastive": {"controller": "mlp", "self_predictive": False},
                 "init-constant-random": {"mu_init": "constant", "omega_init": "random", "actor_features": "shared",
                                          "encoder_updates": "joint"},
                 "robokoop-shared": {"actor_features": "shared", "encoder_updates": "joint"},
@@ -42,7 +42,9 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
     base_kwargs = eval(base["policy_kwargs"], {"dict": dict})
     if variant in ("init-constant-random", "robokoop-shared", "robokoop-joint"):  # run while the latent was 256 reals
         base_kwargs["features_extractor_kwargs"].update(features_dim=256, conv_strides=(2, 1, 1, 1))  # and one stride 2
-    assert {k: v for k, v in policy_kwargs.items() if k not in expected} == base_kwargs
+        base_kwargs["self_predictive"] = False  # and without the SPR-form loss
+    assert {k: v for k, v in policy_kwargs.items() if k not in expected} == {k: v for k, v in base_kwargs.items()
+                                                                            if k not in expected}
     callbacks = entry.get("callback", [])
     assert callbacks == ([{"sb3_robokoop.callbacks.AuxiliaryLossCallback": {"prediction_coef": 0.0}}] if variant == "contrastive"
                          else [])
@@ -68,6 +70,8 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
         expected["features_extractor_kwargs"]["features_dim"] = 256
     if profile == "cpu" and variant in experiments.CPU_EARLIER_STRIDES:  # run with one stride-2 convolution
         expected["features_extractor_kwargs"]["conv_strides"] = (2, 1, 1, 1)
+    if profile == "cpu" and variant in experiments.CPU_WITHOUT_SELF_PREDICTION:  # run without the SPR-form loss
+        expected["self_predictive"] = spec.get("policy", {}).get("self_predictive", False)
     assert policy_kwargs == expected
 
 
@@ -113,8 +117,8 @@ def _pairs(text: str) -> dict[str, str]:
 
 def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_trained_with(tmp_path):
     """Each ablation row of BENCHMARKS.md's pixel table, with the pins its mark stands for, names the latent size, the
-    encoder strides and the TD target's n of the config its runs were trained with (the committed YAML); a row without
-    a mark was trained with today's CPU-profile values of the three."""
+    encoder strides, the TD target's n and the SPR-form loss of the config its runs were trained with (the committed
+    YAML); a row without a mark was trained with today's CPU-profile values of the four."""
     section = (ROOT / "BENCHMARKS.md").read_text().split("## Sample efficiency")[1].split("\n## ")[0]
     legend = dict(re.findall(r"\[([a-z])\] ([^;\n]+?)(?:;|\.\n)", section.split("Run under an earlier default")[1]))
     today = next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", "cpu", tmp_path)[1]
@@ -128,19 +132,23 @@ def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_tr
         ran_with = next(iter(yaml.safe_load((configs / f"{variant}_cartpole-swingup_cpu.yml").read_text()).values()))
         named = {**_pairs(change), **(_pairs(legend[mark]) if mark else {})}
         for key, read in [("features_dim", lambda e: eval(e["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]
-                           .get("features_dim", 256)), ("conv_strides", _conv_strides), ("n_step", lambda e: e.get("n_step", 1))]:
+                           .get("features_dim", 256)), ("conv_strides", _conv_strides), ("n_step", lambda e: e.get("n_step", 1)),
+                          ("self_predictive", lambda e: eval(e["policy_kwargs"], {"dict": dict}).get("self_predictive", False))]:
             expected = named.get(key, repr(read(today)))
             assert repr(read(ran_with)) == expected, (variant, key)
         checked += 1
-    assert checked >= 20 and set(legend) == {"a", "b", "c"}
+    assert checked >= 20 and set(legend) == set("abcdef")
 
 
-def test_the_cpu_profile_has_a_second_stride_2_convolution_and_3_step_targets_and_the_paper_profile_neither(tmp_path):
+def test_the_cpu_profile_has_a_second_stride_2_convolution_3_step_targets_and_the_spr_form_loss_and_the_paper_profile_none(
+        tmp_path):
     entries = {profile: next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", profile,
                                                                             tmp_path / profile)[1].read_text()).values()))
                for profile in ("cpu", "paper")}
     assert {profile: _conv_strides(entry) for profile, entry in entries.items()} == {"cpu": (2, 2, 1, 1), "paper": (2, 1, 1, 1)}
     assert {profile: entry.get("n_step", 1) for profile, entry in entries.items()} == {"cpu": 3, "paper": 1}
+    assert {profile: eval(entry["policy_kwargs"], {"dict": dict}).get("self_predictive", False)
+            for profile, entry in entries.items()} == {"cpu": True, "paper": False}
 
 
 @pytest.mark.parametrize("variant", ["robokoop", "shared-latent", "per-step-control", "bf16"])
@@ -520,18 +528,21 @@ def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figure
     monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
     monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
     run_name = experiments.SAME_RUN["long_budget", "robokoop"][1]
-    folder = tmp_path / "runs" / "long_budget" / run_name / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
-    folder.mkdir(parents=True)
-    np.savez(folder / "evaluations.npz", timesteps=np.array([6250, 12_500, 13_750, 18_750]),
-             results=np.array([[400.0] * 10, [500.0] * 10, [510.0] * 10, [700.0] * 10]))
+    for name, scale in ((run_name, 1.0), ("an-earlier-default", 0.5)):
+        folder = tmp_path / "runs" / "long_budget" / name / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+        folder.mkdir(parents=True)
+        np.savez(folder / "evaluations.npz", timesteps=np.array([6250, 12_500, 13_750, 18_750]),
+                 results=scale * np.array([[400.0] * 10, [500.0] * 10, [510.0] * 10, [700.0] * 10]))
     args = argparse.Namespace(env="cartpole-swingup", profile="cpu", **experiments.LONG_BUDGET_DEFAULTS, eval_episodes=10)
     experiments.summarise("long_budget", ["robokoop"], args)
     data = json.loads((tmp_path / "long_budget_cartpole-swingup.json").read_text())
     assert data["published"] == {"DrQ (its paper)": [868, 10], "CURL (its paper)": [841, 45]}
     assert data["paper"]["RoboKoop (paper)"] == [874, 1.7]
     section = benchmarks_md.long_budget_section()
-    assert "| seed | 50k | 100k | 150k | 200k | 250k | 300k | 350k | 400k | 450k | 500k |" in section
-    assert "| 0 | 400.0 | 500.0 | 700.0 |  |  |  |  |  |  |  |" in section  # 110k is not a 50k mark
+    assert "| arm | seed | 50k | 100k | 150k | 200k | 250k | 300k | 350k | 400k | 450k | 500k |" in section
+    rows = [line for line in section.splitlines() if line.startswith("| ") and line[2:3] != "-" and "arm" not in line]
+    assert rows[0] == "| robokoop | 0 | 400.0 | 500.0 | 700.0 |  |  |  |  |  |  |  |"  # the default first; 110k is no 50k mark
+    assert "| an-earlier-default | 0 | 200.0 | 250.0 | 350.0 |  |  |  |  |  |  |  |" in rows  # an earlier default kept
     assert "CURL (its paper) 841 ± 45" in section and "RoboKoop (paper) 874 ± 1.7" in section
 
 

@@ -83,7 +83,7 @@ CONFIGS = {
     "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0,
                                                  features=256),
     CPU_PROFILE: dict(size=72, crop=64, batch=64, bf16="auto", channels_last=True, fraction=0.25, features=64,
-                      strides=(2, 2, 1, 1), n_step=3),
+                      strides=(2, 2, 1, 1), n_step=3, policy=dict(self_predictive=True)),
 }
 
 
@@ -360,20 +360,22 @@ def bench_cadence(repeats: int) -> dict:
 
 
 def bench_actor_forms(repeats: int) -> dict:
-    """The CPU profile's step against the forms of its latent and actor that the experiments compare, interleaved: the
-    SPR-form latent loss (``self_predictive=True``, one more encoder backward and Adam step), a ReLU hidden layer of
-    1024 in the actor's head (``actor_head_arch=[1024]``) and the contrastive-only arm's MLP actor with no prediction
-    loss (``controller="mlp"``, the auxiliary callback's ``prediction_coef=0``, as that arm trains). Seconds per
-    gradient step and the ratio to the default."""
+    """The CPU profile's step against the forms of its latent and actor that the experiments compare, interleaved:
+    without the SPR-form latent loss (``self_predictive=False``, the earlier default: one encoder backward and Adam step
+    fewer), a ReLU hidden layer of 1024 in the actor's head (``actor_head_arch=[1024]``) and the contrastive-only arm's
+    MLP actor with no prediction loss (``controller="mlp"``, the auxiliary callback's ``prediction_coef=0``, no SPR-form
+    loss, as that arm trains). Seconds per gradient step and the ratio to the default."""
     profile = CONFIGS[CPU_PROFILE]
-    variants = {"default (LQR on Linear + LayerNorm head)": {},
-                "SPR-form latent loss (self_predictive=True)": {"policy": {"self_predictive": True}},
+    variants = {"default (SPR-form latent loss, LQR on Linear + LayerNorm head)": {},
+                "without the SPR-form loss (self_predictive=False, the earlier default)": {"policy": {"self_predictive": False}},
                 "head with a 1024 ReLU layer (actor_head_arch=[1024])": {"policy": {"actor_head_arch": [1024]}},
-                "contrastive-only (MLP actor, no prediction loss)": {"controller": "mlp", "prediction_coef": 0.0}}
+                "contrastive-only (MLP actor, no prediction loss)": {"controller": "mlp", "prediction_coef": 0.0,
+                                                                     "policy": {"self_predictive": False}}}
     models = {}
     for name, change in variants.items():
         th.manual_seed(0)
-        models[name] = robokoop_model({**profile, "policy": change.get("policy", {})}, change.get("controller", "lqr"))
+        models[name] = robokoop_model({**profile, "policy": {**profile.get("policy", {}), **change.get("policy", {})}},
+                                      change.get("controller", "lqr"))
         if "prediction_coef" in change:
             models[name].aux_callback.prediction_coef = change["prediction_coef"]
     return _against_default(_interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"])

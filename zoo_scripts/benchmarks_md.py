@@ -319,21 +319,29 @@ def targets_section(pixels: dict | None, ladder: dict | None) -> str:
 
 
 def long_budget_section() -> str:
-    """The default arm to the long budget (``experiments.py long-budget``): its return at every 50k beside the 500k figures."""
+    """Each arm run to the long budget (``experiments.py long-budget``), the default first: its return at every 50k
+    beside the 500k figures."""
+    from zoo_scripts.experiments import CURRENT_ARMS
+
     data = _results("long_budget")
-    row = data and data["results"].get("robokoop")
-    if not row:
+    if not data or not data["results"]:
         return ""
     every, budget = data["eval_every_env_steps"], data["env_steps"]
     steps = list(range(every, budget + 1, every))
     references = {**data["paper"], **data["published"]}
+    arms = [*(v for v in CURRENT_ARMS["long_budget"] if v in data["results"]),
+            *(v for v in data["results"] if v not in CURRENT_ARMS["long_budget"]
+              and f"long_budget/{v}" not in data["same_run"].values())]  # not again under its own name
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
-             f"The default, {data['eval_episodes']} episodes every {every // 1000}k env steps, from its 100k run's final checkpoint. "
+             f"{data['eval_episodes']} episodes every {every // 1000}k env steps, from the 100k run's final checkpoint; "
+             "`robokoop` is the default, the other rows earlier defaults. "
              "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
-             "| seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- |" + " --- |" * len(steps)]
-    for seed, curve in zip(row["seeds"], row["curves"]):
-        at = dict(zip(curve["env_steps"], curve["mean_return"]))
-        lines.append(f"| {seed} | " + " | ".join(f"{at[step]:.1f}" if step in at else "" for step in steps) + " |")
+             "| arm | seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- | --- |" + " --- |" * len(steps)]
+    for arm in arms:
+        row = data["results"][arm]
+        for seed, curve in zip(row["seeds"], row["curves"]):
+            at = dict(zip(curve["env_steps"], curve["mean_return"]))
+            lines.append(f"| {arm} | {seed} | " + " | ".join(f"{at[step]:.1f}" if step in at else "" for step in steps) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -90,7 +90,7 @@ PAPER_REFERENCE = {
 VARIANTS = {
     "robokoop": {},
     "dense": {"policy": {"dynamics": "dense"}},
-    "contrastive": {"policy": {"controller": "mlp"}, "callback": {"prediction_coef": 0.0}},
+    "contrastive": {"policy": {"controller": "mlp", "self_predictive": False}, "callback": {"prediction_coef": 0.0}},
 }
 #: Runs of the comparison arms made while the CPU profile's latent was 256 reals (see CPU_LATENT_256).
 LATENT_256_VARIANTS = {"contrastive-latent-256": VARIANTS["contrastive"]}
@@ -159,7 +159,7 @@ SHARED_ABLATIONS = {
     # ... with 3-step TD targets (DrQ-v2's n), at no cost per step
     "strides-2211-n-step-3": {"hyper": {"n_step": 3}, "features": {"conv_strides": (2, 2, 1, 1)}},
     # ... and its contrastive-only arm (MLP actor, no prediction loss), with the same 3-step targets
-    "contrastive-strides-2211-n-step-3": {"hyper": {"n_step": 3}, "policy": {"controller": "mlp"},
+    "contrastive-strides-2211-n-step-3": {"hyper": {"n_step": 3}, "policy": {"controller": "mlp", "self_predictive": False},
                                           "callback": {"prediction_coef": 0.0}, "features": {"conv_strides": (2, 2, 1, 1)}},
     # ... with the actor and temperature stepped every second gradient step (CURL's cadence): 0.96x the step
     "strides-2211-n-step-3-actor-every-2": {"hyper": {"n_step": 3, "actor_update_freq": 2},
@@ -205,6 +205,10 @@ CPU_EARLIER_STRIDES = {*CPU_LATENT_256, "latent-64", "contrastive-latent-64", "b
 #: (``strides-2211-n-step-3``) became its default: on the ``cpu`` profile they pin ``n_step=1``, as they were run.
 CPU_ONE_STEP_TARGETS = {*CPU_EARLIER_STRIDES, "strides-2211", "strides-2211-batch-128", "strides-2211-drq-k2-m2",
                         "contrastive-strides-2211"}
+#: Variants whose CPU-profile runs were made without the SPR-form latent loss, the CPU profile's until
+#: ``strides-2211-n-step-3-self-predictive`` became its default: on the ``cpu`` profile they pin
+#: ``self_predictive=False``, as they were run.
+CPU_WITHOUT_SELF_PREDICTION = {*CPU_ONE_STEP_TARGETS, "strides-2211-n-step-3", "strides-2211-n-step-3-actor-every-2"}
 #: The arms of each experiment that describe the current defaults: its tables and main figure show these first.
 CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder": ["robokoop", "sac"],
                 "init_ablation": list(INIT_VARIANTS), "long_budget": ["robokoop"]}
@@ -220,9 +224,9 @@ ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", 
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
             ("ladder", "robokoop"): ("ladder", "per-loss-encoder"),
-            ("sample_efficiency", "robokoop"): ("sample_efficiency", "strides-2211-n-step-3"),
+            ("sample_efficiency", "robokoop"): ("sample_efficiency", "strides-2211-n-step-3-self-predictive"),
             ("sample_efficiency", "contrastive"): ("sample_efficiency", "contrastive-strides-2211-n-step-3"),
-            ("long_budget", "robokoop"): ("long_budget", "strides-2211-n-step-3")}
+            ("long_budget", "robokoop"): ("long_budget", "strides-2211-n-step-3-self-predictive")}
 
 
 def variant_spec(variant: str) -> dict:
@@ -233,14 +237,16 @@ def variant_spec(variant: str) -> dict:
 
 def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
     """The arguments a variant's CPU-profile runs were made with where that profile's default has changed since
-    (``CPU_LATENT_256``, ``CPU_EARLIER_STRIDES``, ``CPU_ONE_STEP_TARGETS``), as a part of a spec (``features``,
-    ``hyper``) without the arguments the variant sets itself; empty on the other profiles."""
+    (``CPU_LATENT_256``, ``CPU_EARLIER_STRIDES``, ``CPU_ONE_STEP_TARGETS``, ``CPU_WITHOUT_SELF_PREDICTION``), as a part
+    of a spec (``features``, ``hyper``, ``policy``) without the arguments the variant sets itself; empty on the other
+    profiles."""
     if profile != "cpu":
         return {}
     spec = variant_spec(variant)
     pins = {"features": {**({"features_dim": 256} if variant in CPU_LATENT_256 else {}),
                          **({"conv_strides": CURL_CONV_STRIDES} if variant in CPU_EARLIER_STRIDES else {})},
-            "hyper": {"n_step": 1} if variant in CPU_ONE_STEP_TARGETS else {}}
+            "hyper": {"n_step": 1} if variant in CPU_ONE_STEP_TARGETS else {},
+            "policy": {"self_predictive": False} if variant in CPU_WITHOUT_SELF_PREDICTION else {}}
     pins = {part: {key: value for key, value in values.items() if key not in spec.get(part, {})}
             for part, values in pins.items()}
     return {part: values for part, values in pins.items() if values}
@@ -581,11 +587,14 @@ def cmd_sample_efficiency(args, experiment="sample_efficiency", planned=None) ->
 
 def summarise(experiment: str, variants: list[str], args) -> None:
     """Publish every run found under benchmarks/runs/<experiment>/ (the current arms and the planned variants first, then
-    any others), over every seed found there besides ``args.seeds``: a run of one variant and seed republishes them all."""
+    any others in the order this module defines them), over every seed found there besides ``args.seeds``: a run of
+    one variant and seed republishes them all."""
     found = sorted(p.name for p in (RUNS / experiment).glob("*") if p.is_dir() and p.name != "configs")
     listed = list(dict.fromkeys([*CURRENT_ARMS.get(experiment, []), *variants]))
     seeds = sorted({*args.seeds, *(int(p.name[4:]) for p in (RUNS / experiment).glob("*/seed*") if p.name[4:].isdigit())})
-    results = collect(experiment, listed + [v for v in found if v not in listed], seeds, args.env)
+    order = {variant: rank for rank, variant in enumerate([*COMPARED, *LADDER_VARIANTS, *INIT_VARIANTS])}  # as defined
+    others = sorted((v for v in found if v not in listed), key=lambda v: (order.get(v, len(order)), v))
+    results = collect(experiment, listed + others, seeds, args.env)
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],

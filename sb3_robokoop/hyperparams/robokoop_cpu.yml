@@ -2,8 +2,10 @@
 # Changes from robokoop.yml: 72 px frames cropped to 64, rendered with a 1024 px shadow map, batch 64,
 # a 64-dim latent (32 complex modes; the paper's 256 learned less here, README), a second stride-2
 # convolution (conv_strides 2, 2, 1, 1: as good over 3 seeds at 0.46x the gradient step, README),
-# 3-step TD targets (n_step 3: higher at 100k over 3 seeds at no cost per step, README), bf16 autocast, and
-# channels_last convolutions. n_timesteps counts agent steps (see robokoop.yml).
+# 3-step TD targets (n_step 3: higher at 100k over 3 seeds at no cost per step, README), the SPR-form latent
+# loss (self_predictive: the Koopman rollout trains the encoder against EMA targets; higher at 100k over 5
+# seeds at 1.03x the step, README), bf16 autocast, and channels_last convolutions. n_timesteps counts agent
+# steps (see robokoop.yml).
 
 default: &cpu
   policy: 'CnnPolicy'
@@ -23,7 +25,7 @@ default: &cpu
   koopman_horizon: 5
   koopman_coef: 0.1
   bf16: auto  # bf16 autocast where the CPU has native bf16 (AVX512_BF16 or AMX), else fp32
-  policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=64, crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True, conv_strides=(2, 2, 1, 1)), lqr_horizon=5)"
+  policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=64, crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True, conv_strides=(2, 2, 1, 1)), lqr_horizon=5, self_predictive=True)"
 
 RoboKoop/cartpole-swingup-v0:
   <<: *cpu
