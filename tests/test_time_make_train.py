@@ -55,7 +55,8 @@ def test_a_new_timing_replaces_the_same_cpu_and_commit_only(tmp_path):
 
 
 def test_the_targets_judge_each_cpu_by_its_latest_timing(tmp_path, monkeypatch):
-    """Timed in the order A 61.0, B 70.0, A 59.5: the targets say A met (59.5) and B missed; the older A row is gone."""
+    """Timed in the order A 61.0, B 70.0, A 59.5: the targets say A met (59.5) and B missed, and the table shows the
+    same two timings; the older A row is gone from both."""
     from zoo_scripts import benchmarks_md
 
     monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
@@ -64,3 +65,10 @@ def test_the_targets_judge_each_cpu_by_its_latest_timing(tmp_path, monkeypatch):
     rows = [line for line in benchmarks_md.targets_section(None, None).splitlines() if "make train" in line]
     assert rows == ["| a fresh clone's `make train` alone <= 60 min (A, native bf16 False, 2) | 59.5 min | met |",
                     "| a fresh clone's `make train` alone <= 60 min (B, native bf16 False, 1) | 70.0 min | missed |"]
+    for cpu, commit, minutes in [("A", "1", 61.0), ("B", "1", 70.0), ("A", "2", 59.5)]:  # the fields the table shows
+        add_record({"cpu": cpu, "commit": commit, "native_bf16": False, "train_min": minutes, "cores": 2, "load_1min_at_start": 1.0,
+                    "setup_s": 60.0, "evaluations": [{"mean": 100.0}], "final": 100.0, "curve_mean": 100.0},
+                   tmp_path / "make_train.json")
+    table = [line for line in benchmarks_md.make_train_section().splitlines() if line.startswith(("| A ", "| B "))]
+    assert sorted((line.split(" | ")[0], line.split(" | ")[3], line.split(" | ")[6]) for line in table) == [
+        ("| A", "2", "59.5"), ("| B", "1", "70.0")]

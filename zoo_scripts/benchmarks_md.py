@@ -29,12 +29,9 @@ standard deviation (ddof 0).
 #: Open questions, kept short and impersonal; the measurements behind them are in the sections below.
 OPEN_QUESTIONS = """## Open questions
 
-- The pixel default (3-step targets, `strides-2211-n-step-3`) scores 508.7 over 5 seeds at 100k environment steps, below
-  DrQ's published 759. Contrastive-only scores 557.9 on the same seeds, ahead in the curve mean by 60.9 ± 61.6 (paired).
-- The SPR-form latent loss on that default (`strides-2211-n-step-3-self-predictive`, 1.03x the step) scores 775.2 on
-  seeds 0-2 (curve mean 420.9; the default 494.6 and 268.6, contrastive-only 688.1 and 398.0): seeds 3-4 decide it.
-- `make train` took 58.6 minutes on the Zen 1 EPYC (ddb4d7e), 84 s within the hour; that guest's step varies with its host
-  (0.408 s and 0.244 s for the same step in two benchmark runs), so the margin is not a guarantee.
+- The pixel default (the SPR-form latent loss on 3-step targets) scores 744.0 over 5 seeds at 100k environment steps,
+  15 below DrQ's published 759; its curve mean leads contrastive-only's by 59.0 ± 30.6 (paired). Without the loss it
+  scored 508.7 and trailed by 60.9 ± 61.6.
 - With mu fixed at -0.2, the modes end on the unit circle (max |lambda| 0.993-0.996), where the dense
   model and the learnable-mu arm learned contracting modes.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
@@ -310,8 +307,7 @@ def targets_section(pixels: dict | None, ladder: dict | None) -> str:
             error_text = "" if error is None else f" ± {error:.1f} (standard error)"
             lines.append(f"| pixels: RoboKoop above contrastive-only in the curve mean, by more than one standard error, 5 seeds | "
                          f"{gap:+.1f}{error_text} on the seeds both ran ({', '.join(map(str, seeds))}) | {status} |")
-    latest = {record["cpu"]: record for record in _make_train_records()}  # the records are in the order they were timed
-    for record in latest.values():
+    for record in _latest_make_train_per_cpu():
         lines.append(f"| a fresh clone's `make train` alone <= 60 min ({record['cpu']}, native bf16 {record['native_bf16']}, "
                      f"{record['commit']}) | "
                      f"{record['train_min']:.1f} min | {'met' if record['train_min'] <= 60 else 'missed'} |")
@@ -345,18 +341,20 @@ def long_budget_section() -> str:
     return "\n".join(lines) + "\n"
 
 
-def _make_train_records() -> list[dict]:
+def _latest_make_train_per_cpu() -> list[dict]:
+    """The last timed `make train` of each CPU (``benchmarks/make_train.json`` holds them in the order they were timed)."""
     path = BENCH / "make_train.json"
-    return json.loads(path.read_text()) if path.exists() else []
+    return list({record["cpu"]: record for record in (json.loads(path.read_text()) if path.exists() else [])}.values())
 
 
 def make_train_section() -> str:
-    """Each timed `make train` of a fresh clone (``time_make_train.py``): the machine, the wall time and the curve."""
-    records = _make_train_records()
+    """The latest timed `make train` of a fresh clone on each CPU (``time_make_train.py``): the machine, the wall time
+    and the curve; the earlier ones stay in ``benchmarks/make_train.json``."""
+    records = _latest_make_train_per_cpu()
     if not records:
         return ""
     lines = ["## `make train` (`python zoo_scripts/time_make_train.py`)", "",
-             "A fresh clone's `make train`, alone on the machine: the CPU profile on pixel cartpole-swingup, 100k env steps, "
+             "The latest timing of a fresh clone's `make train` on each CPU, alone on the machine: the CPU profile on pixel cartpole-swingup, 100k env steps, "
              "5 evaluation episodes every 10k (the seed is the zoo's random one).", "",
              "| CPU | cores | native bf16 | commit | load | setup (s) | train (min) | evaluations every 10k | final | curve mean |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
