@@ -34,6 +34,8 @@ OPEN_QUESTIONS = """## Open questions
   scored 508.7 and trailed by 60.9 ± 61.6.
 - With mu fixed at -0.2, the modes end on the unit circle (max |lambda| 0.993-0.996), where the dense
   model and the learnable-mu arm learned contracting modes.
+- `make train` took 44.8 minutes on the Zen 3 EPYC with the SPR-form loss. The Zen 1 EPYC's 58.6 predates it; its step
+  is 1.03x (the env and the evaluations are unchanged), which puts that guest at up to 60.4, untimed.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
   CURL-style code counts in agent steps (1.2M environment steps at action repeat 8).
 """
@@ -222,10 +224,13 @@ def probe_section() -> str:
     lines = ["## What the latents hold (`python zoo_scripts/probe_latent.py`)", "",
              "Held-out R^2 of a ridge regression from each latent to cartpole's physics state, over the second half of "
              f"{results[0]['episodes']} episodes driven by each model's own stochastic policy (the first half fits it). "
-             "The LQR acts linearly on y: what y does not hold linearly, the controller cannot use.", "",
+             "The LQR acts linearly on y: what y does not hold linearly, the controller cannot use. Each model's z at "
+             "initialisation is in `benchmarks/latent_probe.json`.", "",
              "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
     for result in results:
         for latent, scores in result["r2"].items():
+            if latent.endswith("at initialisation"):  # the untrained baseline stays in the JSON
+                continue
             lines.append(f"| {result['label']} | {latent} | " + " | ".join(f"{scores[n]:.2f}" for n in names) + " |")
     return "\n".join(lines) + "\n"
 
