@@ -32,10 +32,10 @@ OPEN_QUESTIONS = """## Open questions
 - The pixel default (the SPR-form latent loss on 3-step targets) scores 744.0 over 5 seeds at 100k environment steps,
   15 below DrQ's published 759; its curve mean leads contrastive-only's by 59.0 ± 30.6 (paired). Without the loss it
   scored 508.7 and trailed by 60.9 ± 61.6.
-- With mu fixed at -0.2, the modes end on the unit circle (max |lambda| 0.993-0.996), where the dense
-  model and the learnable-mu arm learned contracting modes.
-- `make train` took 44.8 minutes on the Zen 3 EPYC with the SPR-form loss. The Zen 1 EPYC's 58.6 predates it; its step
-  is 1.03x (the env and the evaluations are unchanged), which puts that guest at up to 60.4, untimed.
+- With mu fixed at -0.2, the default's modes end on the unit circle (max |lambda| 0.993-0.997, 5 seeds); the
+  dense model and the learnable-mu arm of an earlier default learned contracting ones.
+- `make train` took 44.8 min on the Zen 3 EPYC; the Zen 1 EPYC's 58.6 predates the SPR-form loss (1.03x the step),
+  so that guest may take up to 60.4.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
   CURL-style code counts in agent steps (1.2M environment steps at action repeat 8).
 """
@@ -152,8 +152,9 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
     lines.append(f"| random actions | | | {data['random_return']['mean']:.1f} ± {data['random_return']['std']:.1f} | | | |")
     for label, (mean, std) in {**data["paper"], **data.get("published", {})}.items():
         lines.append(f"| {label} | (published) | | {mean}{'' if std is None else f' ± {std}'} | | | |")
-    for variant, other in data["same_run"].items():
-        lines += ["", f"`{variant}` is the configuration of `{other}`: that run's results stand for it."]
+    if data["same_run"]:  # an arm whose configuration another run has: that run's results stand for it
+        lines += ["", "Each arm shows the run of its configuration: "
+                  + ", ".join(f"`{variant}` = `{other}`" for variant, other in data["same_run"].items()) + "."]
     png = BENCH / f"{name}_{data['task']}.png"
     if png.exists():
         lines += ["", f"![{name}](benchmarks/{png.name})"]
@@ -359,7 +360,8 @@ def make_train_section() -> str:
     if not records:
         return ""
     lines = ["## `make train` (`python zoo_scripts/time_make_train.py`)", "",
-             "The latest timing of a fresh clone's `make train` on each CPU, alone on the machine: the CPU profile on pixel cartpole-swingup, 100k env steps, "
+             "The latest timing of a fresh clone's `make train` on each CPU, alone on the machine: "
+             "the CPU profile on pixel cartpole-swingup, 100k env steps, "
              "5 evaluation episodes every 10k (the seed is the zoo's random one).", "",
              "| CPU | cores | native bf16 | commit | load | setup (s) | train (min) | evaluations every 10k | final | curve mean |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
