@@ -110,6 +110,19 @@ def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run
     assert regenerated.get("n_step", 1) == ran_with.get("n_step", 1)  # RoboKoop's n_step defaults to 1
 
 
+def test_every_run_on_disk_is_described_by_its_variant_or_as_an_unnamed_earlier_run():
+    """A run folder whose name is no variant (an early run kept as it was made) says what it was, so the report's
+    tables never call it the default."""
+    known = {"sac", *experiments.VARIANTS, *experiments.JOINT_ENCODER_VARIANTS, *experiments.SHARED_LATENT_VARIANTS,
+             *experiments.LATENT_256_VARIANTS, *experiments.INIT_VARIANTS, *experiments.LADDER_VARIANTS,
+             *experiments.SHARED_ABLATIONS}
+    runs = {path.name for path in (ROOT / "benchmarks" / "runs").glob("*/*") if path.is_dir() and path.name != "configs"}
+    unnamed = runs - known
+    assert unnamed == set(experiments.UNNAMED_RUNS)
+    for variant in unnamed:
+        assert experiments.describe_variant(variant) == experiments.UNNAMED_RUNS[variant] != "(default)"
+
+
 def _pairs(text: str) -> dict[str, str]:
     """The ``key=value`` pairs of a report cell (tuples kept whole)."""
     return dict(re.findall(r"(\w+)=(\([^)]*\)|[^,;]+)", text))
@@ -533,6 +546,8 @@ def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figure
         folder.mkdir(parents=True)
         np.savez(folder / "evaluations.npz", timesteps=np.array([6250, 12_500, 13_750, 18_750]),
                  results=scale * np.array([[400.0] * 10, [500.0] * 10, [510.0] * 10, [700.0] * 10]))
+    (folder.parent.parent / "continued_from.json").write_text(json.dumps(  # the earlier default continues its 100k run
+        {"experiment": "sample_efficiency", "variant": "an-earlier-default", "seed": 0, "agent_steps": 12_500}))
     args = argparse.Namespace(env="cartpole-swingup", profile="cpu", **experiments.LONG_BUDGET_DEFAULTS, eval_episodes=10)
     experiments.summarise("long_budget", ["robokoop"], args)
     data = json.loads((tmp_path / "long_budget_cartpole-swingup.json").read_text())
@@ -542,8 +557,16 @@ def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figure
     assert "| arm | seed | 50k | 100k | 150k | 200k | 250k | 300k | 350k | 400k | 450k | 500k |" in section
     rows = [line for line in section.splitlines() if line.startswith("| ") and line[2:3] != "-" and "arm" not in line]
     assert rows[0] == "| robokoop | 0 | 400.0 | 500.0 | 700.0 |  |  |  |  |  |  |  |"  # the default first; 110k is no 50k mark
-    assert "| an-earlier-default | 0 | 200.0 | 250.0 | 350.0 |  |  |  |  |  |  |  |" in rows  # an earlier default kept
+    assert "| an-earlier-default | 0 * | 200.0 | 250.0 | 350.0 |  |  |  |  |  |  |  |" in rows  # kept, marked as continued
+    assert data["results"]["an-earlier-default"]["curves"][0]["continues_from_env_steps"] == 100_000
     assert "CURL (its paper) 841 ± 45" in section and "RoboKoop (paper) 874 ± 1.7" in section
+    target = [row for row in benchmarks_md.targets_section(None, None, data).splitlines() if "500k >= 841" in row]
+    assert target == ["| pixels (moonshot, CURL (its paper)'s published 500k): the default's seed 0 at 500k >= 841 | "
+                      "700.0 at 150k | not yet 500k |"]
+    for reached, status in ((841.0, "met"), (840.9, "missed")):  # decided at 500k against CURL's 841
+        data["results"]["robokoop"]["curves"][0] = {"env_steps": [450_000, 500_000], "mean_return": [900.0, reached]}
+        row = next(row for row in benchmarks_md.targets_section(None, None, data).splitlines() if "500k >= 841" in row)
+        assert row.endswith(f"| {reached:.1f} | {status} |")
 
 
 def test_the_contrastive_target_is_the_paired_curve_mean_difference_against_its_standard_error():

@@ -34,8 +34,7 @@ OPEN_QUESTIONS = """## Open questions
   scored 508.7 and trailed by 60.9 ± 61.6.
 - With mu fixed at -0.2, the default's modes end on the unit circle (max |lambda| 0.993-0.997, 5 seeds); the
   dense model and the learnable-mu arm of an earlier default learned contracting ones.
-- `make train` took 44.8 min on the Zen 3 EPYC; the Zen 1 EPYC's 58.6 predates the SPR-form loss (1.03x the step),
-  so that guest may take up to 60.4.
+- The Zen 1 EPYC's 58.6-min `make train` predates the SPR-form loss (1.03x the step): up to 60.4 there.
 - The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
   CURL-style code counts in agent steps (1.2M environment steps at action repeat 8).
 """
@@ -173,8 +172,7 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
             lines += ["", "Run under an earlier default of the profile, which it keeps: "
                       + "; ".join(f"[{mark}] {pins}" for pins, mark in pin_marks.items()) + "."]
         if any(min(data["results"][v]["final_env_steps"]) < budget for v in others):
-            lines += ["", f"A variant that did not reach {budget // 1000}k lists the steps each seed reached: stopped by "
-                      "the budget rule or still training."]
+            lines += ["", f"A seed short of {budget // 1000}k was stopped by the budget rule or is still training."]
         ablations = BENCH / f"{name}_ablations_{data['task']}.png"
         if ablations.exists():
             lines += ["", f"![{name} ablations](benchmarks/{ablations.name})"]
@@ -251,20 +249,27 @@ def eigenspectrum_section() -> str:
     return "\n".join(lines) + "\n\n![eigenspectrum](benchmarks/eigenspectrum.png)\n"
 
 
+def _seeds(count: int) -> str:
+    return f"{count} seed{'s' if count > 1 else ''}"
+
+
 def robustness_section() -> str:
     parts = []
     for path in sorted(BENCH.glob("robustness_*.json")):
         data = json.loads(path.read_text())
+        counts = {len(runs) for kind in data["results"].values() for runs in kind.values()}
+        alike = len(counts) == 1  # one seed count for every model: said once, above the tables
         lines = [f"## Robustness: {path.stem.split('_', 1)[1]} (`python zoo_scripts/experiments.py robustness`)", "",
-                 f"Mean return over {data['episodes']} episodes per level of each perturbation, for the models named; "
+                 f"Mean return over {data['episodes']} episodes per level of each perturbation, for the models named"
+                 + (f" ({_seeds(counts.pop())} each)" if alike else "") + "; "
                  "these are models of an earlier default (256-real latent, LQR on the shared latent), evaluated at the "
                  "camera-jerk levels of their time (cartpole's medium (8, 8), now (9, 9)).", ""]
         for kind, levels in data["levels"].items():
             lines += [f"| {kind.replace('_', ' ')} | " + " | ".join(map(str, levels)) + " |", "| --- |" + " --- |" * len(levels)]
             for variant, runs in data["results"][kind].items():
                 means = [sum(r[i] for r in runs) / len(runs) for i in range(len(levels))]
-                seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
-                lines.append(f"| {variant} ({seeds}) | " + " | ".join(f"{m:.0f}" for m in means) + " |")
+                name = variant if alike else f"{variant} ({_seeds(len(runs))})"
+                lines.append(f"| {name} | " + " | ".join(f"{m:.0f}" for m in means) + " |")
             lines.append("")
         parts.append("\n".join(lines) + f"\n![robustness](benchmarks/{path.stem}.png)\n")
     return "\n".join(parts)
@@ -289,7 +294,11 @@ def retargeting_section() -> str:
         "![re-targeting](benchmarks/retargeting_point_mass.png)", ""])
 
 
-def targets_section(pixels: dict | None, ladder: dict | None) -> str:
+#: The long budget's moonshot: CURL's published return at 500k environment steps.
+LONG_BUDGET_BAR = ("CURL (its paper)", 500_000)
+
+
+def targets_section(pixels: dict | None, ladder: dict | None, long_budget: dict | None = None) -> str:
     """The project's targets with the figure that decides each, read from the same files as the tables."""
     from zoo_scripts.experiments import paired_curve_mean_difference
 
@@ -313,6 +322,16 @@ def targets_section(pixels: dict | None, ladder: dict | None) -> str:
             error_text = "" if error is None else f" ± {error:.1f} (standard error)"
             lines.append(f"| pixels: RoboKoop above contrastive-only in the curve mean, by more than one standard error, 5 seeds | "
                          f"{gap:+.1f}{error_text} on the seeds both ran ({', '.join(map(str, seeds))}) | {status} |")
+    if long_budget and "robokoop" in long_budget["results"]:
+        name, budget = LONG_BUDGET_BAR
+        bar = long_budget["published"][name][0]
+        row = long_budget["results"]["robokoop"]
+        for seed, curve in zip(row["seeds"], row["curves"]):
+            at = dict(zip(curve["env_steps"], curve["mean_return"]))
+            measured, status = (f"{at[budget]:.1f}", "met" if at[budget] >= bar else "missed") if budget in at else \
+                (f"{curve['mean_return'][-1]:.1f} at {curve['env_steps'][-1] // 1000}k", "not yet 500k")
+            lines.append(f"| pixels (moonshot, {name}'s published {budget // 1000}k): the default's seed {seed} at "
+                         f"{budget // 1000}k >= {bar} | {measured} | {status} |")
     for record in _latest_make_train_per_cpu():
         lines.append(f"| a fresh clone's `make train` alone <= 60 min ({record['cpu']}, native bf16 {record['native_bf16']}, "
                      f"{record['commit']}) | "
@@ -335,15 +354,17 @@ def long_budget_section() -> str:
             *(v for v in data["results"] if v not in CURRENT_ARMS["long_budget"]
               and f"long_budget/{v}" not in data["same_run"].values())]  # not again under its own name
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
-             f"{data['eval_episodes']} episodes every {every // 1000}k env steps, from the 100k run's final checkpoint; "
-             "`robokoop` is the default, the other rows earlier defaults. "
+             f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the other rows "
+             "earlier defaults. A seed marked * continues its arm's 100k run from that run's final checkpoint; the others "
+             "trained from the start. "
              "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
              "| arm | seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- | --- |" + " --- |" * len(steps)]
     for arm in arms:
         row = data["results"][arm]
         for seed, curve in zip(row["seeds"], row["curves"]):
             at = dict(zip(curve["env_steps"], curve["mean_return"]))
-            lines.append(f"| {arm} | {seed} | " + " | ".join(f"{at[step]:.1f}" if step in at else "" for step in steps) + " |")
+            mark = " *" if "continues_from_env_steps" in curve else ""
+            lines.append(f"| {arm} | {seed}{mark} | " + " | ".join(f"{at[step]:.1f}" if step in at else "" for step in steps) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -377,7 +398,7 @@ def write_benchmarks_md() -> None:
 
     experiments = {name: data for name in ("sample_efficiency", "ladder", "init_ablation") if (data := _results(name))}
     pixels, ladder = experiments.get("sample_efficiency"), experiments.get("ladder")
-    parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder)]
+    parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder, _results("long_budget"))]
     commands = report_commands()
     parts += [experiment_section(name, data, commands) for name, data in experiments.items()]
     long_budget = {"long_budget": data} if (data := _results("long_budget")) else {}

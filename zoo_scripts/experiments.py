@@ -252,10 +252,16 @@ def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
     return {part: values for part, values in pins.items() if values}
 
 
+#: Runs on disk made before their configuration had a variant's name: what each was, for the report's tables.
+UNNAMED_RUNS = {"robokoop_unbounded_dt": "the first run: dt unbounded, features_dim=256"}
+
+
 def describe_variant(variant: str) -> str:
     """A variant's own change as ``key=value`` pairs, for the report's tables."""
     if variant == "sac":
         return "SB3 SAC"
+    if variant in UNNAMED_RUNS:
+        return UNNAMED_RUNS[variant]
     changes = [f"{key}={value!r}" for part in ("hyper", "policy", "features") for key, value in variant_spec(variant).get(part, {}).items()]
     changes += [f"callback {key}={value!r}" for key, value in variant_spec(variant).get("callback", {}).items()]
     return ", ".join(changes) or "(default)"
@@ -540,7 +546,11 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
             data = evaluations(experiment, variant, seed)
             if data is None:
                 continue
-            curves.append({"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()})
+            curve = {"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()}
+            source = continued_from(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed)
+            if source is not None:  # its points up to there are the run it continues
+                curve["continues_from_env_steps"] = source["agent_steps"] * repeat
+            curves.append(curve)
             finals.append(float(data["results"][-1].mean()))
             episode_stds.append(float(data["results"][-1].std()))
             seeds_found.append(seed)
