@@ -29,14 +29,16 @@ standard deviation (ddof 0).
 #: Open questions, kept short and impersonal; the measurements behind them are in the sections below.
 OPEN_QUESTIONS = """## Open questions
 
-- The pixel default (the SPR-form latent loss on 3-step targets) scores 744.0 over 5 seeds at 100k environment steps,
-  15 below DrQ's published 759; its curve mean leads contrastive-only's by 59.0 ± 30.6 (paired). Without the loss it
-  scored 508.7 and trailed by 60.9 ± 61.6.
+- The default's 744.0 over 5 seeds at 100k is 15 below DrQ's 759. Its curve mean leads contrastive-only's by
+  59.0 ± 30.6 (paired); without the SPR-form loss it trailed by 60.9 ± 61.6.
+- Those 5 seeds ran in fp32; the 500k seed ran in bf16 (native) and stood at 326.8 at 100k, below all five
+  (646.8-832.5). bf16 against fp32 on this default is not measured over seeds.
 - With mu fixed at -0.2, the default's modes end on the unit circle (max |lambda| 0.993-0.997, 5 seeds); the
   dense model and the learnable-mu arm of an earlier default learned contracting ones.
 - The Zen 1 EPYC's 58.6-min `make train` predates the SPR-form loss (1.03x the step): up to 60.4 there.
-- The paper's 864 at "100k" sits beside a hyperparameter table of 150 000 train steps, which
-  CURL-style code counts in agent steps (1.2M environment steps at action repeat 8).
+- The paper's 864 at "100k" sits beside a table of 150 000 train steps, agent steps in CURL-style code (1.2M env
+  steps). Read as env steps, it is 120 above the default's 744.0; read as agent steps, it lies past 500k, where the
+  default's seed 0 reached 795.1.
 """
 
 
@@ -221,10 +223,10 @@ def probe_section() -> str:
     results = json.loads(path.read_text())
     names = list(results[0]["r2"][next(iter(results[0]["r2"]))])
     lines = ["## What the latents hold (`python zoo_scripts/probe_latent.py`)", "",
-             "Held-out R^2 of a ridge regression from each latent to cartpole's physics state, over the second half of "
+             "Held-out R^2 of a ridge regression from each latent to cartpole's state, over the second half of "
              f"{results[0]['episodes']} episodes driven by each model's own stochastic policy (the first half fits it). "
-             "The LQR acts linearly on y: what y does not hold linearly, the controller cannot use. Each model's z at "
-             "initialisation is in `benchmarks/latent_probe.json`.", "",
+             "The LQR acts linearly on y, so it cannot use what y does not hold linearly. The untrained z's scores are "
+             "in the JSON.", "",
              "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
     for result in results:
         for latent, scores in result["r2"].items():
@@ -262,7 +264,7 @@ def robustness_section() -> str:
         lines = [f"## Robustness: {path.stem.split('_', 1)[1]} (`python zoo_scripts/experiments.py robustness`)", "",
                  f"Mean return over {data['episodes']} episodes per level of each perturbation, for the models named"
                  + (f" ({_seeds(counts.pop())} each)" if alike else "") + "; "
-                 "these are models of an earlier default (256-real latent, LQR on the shared latent), evaluated at the "
+                 "models of an earlier default (256-real latent, LQR on the shared latent), at the "
                  "camera-jerk levels of their time (cartpole's medium (8, 8), now (9, 9)).", ""]
         for kind, levels in data["levels"].items():
             lines += [f"| {kind.replace('_', ' ')} | " + " | ".join(map(str, levels)) + " |", "| --- |" + " --- |" * len(levels)]
