@@ -33,12 +33,11 @@ OPEN_QUESTIONS = """## Open questions
   59.0 ± 30.6 (paired); without the SPR-form loss it trailed by 60.9 ± 61.6.
 - Those 5 seeds ran in fp32; the 500k seed ran in bf16 (native) and stood at 326.8 at 100k, below all five
   (646.8-832.5). bf16 against fp32 on this default is not measured over seeds.
-- With mu fixed at -0.2, the default's modes end on the unit circle (max |lambda| 0.993-0.997, 5 seeds); the
-  dense model and the learnable-mu arm of an earlier default learned contracting ones.
-- The Zen 1 EPYC's 58.6-min `make train` predates the SPR-form loss (1.03x the step): up to 60.4 there.
-- The paper's 864 at "100k" sits beside a table of 150 000 train steps, agent steps in CURL-style code (1.2M env
-  steps). Read as env steps, it is 120 above the default's 744.0; read as agent steps, it lies past 500k, where the
-  default's seed 0 reached 795.1.
+- With mu fixed at -0.2 the default's modes end on the unit circle (max |lambda| 0.993-0.997); the dense and
+  learnable-mu arms of an earlier default learned contracting ones.
+- Zen 1's 58.6-min `make train` predates the SPR-form loss (1.03x the step): up to 60.4 now.
+- The paper's 864 at "100k" sits beside 150 000 train steps (agent steps in CURL-style code: 1.2M env steps). As
+  env steps it is 120 above the default's 744.0; as agent steps it lies past 500k, where seed 0 reached 795.1.
 """
 
 
@@ -192,7 +191,7 @@ def compute_section() -> str:
     precision = sorted((BENCH / "precision").glob("*.json"))
     if precision:
         lines = ["## Precision and memory layout per CPU (`python zoo_scripts/benchmark_compute.py --precision`)", "",
-                 "The CPU profile's gradient step (72 -> 64 px, batch 64), median seconds, the four settings interleaved in one run.",
+                 "The CPU profile's gradient step of its time, median seconds, the four settings interleaved: compare within a row.",
                  "", "| CPU | native bf16 | threads | torch | load | " + " | ".join(_PRECISION_SETTINGS) + " |",
                  "| --- | --- | --- | --- | --- |" + " --- |" * len(_PRECISION_SETTINGS)]
         for path in precision:
