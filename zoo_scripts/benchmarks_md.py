@@ -330,7 +330,7 @@ def targets_section(pixels: dict | None, ladder: dict | None, long_budget: dict 
         for seed, curve in zip(row["seeds"], row["curves"]):
             at = dict(zip(curve["env_steps"], curve["mean_return"]))
             measured, status = (f"{at[budget]:.1f}", "met" if at[budget] >= bar else "missed") if budget in at else \
-                (f"{curve['mean_return'][-1]:.1f} at {curve['env_steps'][-1] // 1000}k", "not yet 500k")
+                (f"{curve['mean_return'][-1]:.1f} at {curve['env_steps'][-1] // 1000}k", f"not yet {budget // 1000}k")
             lines.append(f"| pixels (moonshot, {name}'s published {budget // 1000}k): the default's seed {seed} at "
                          f"{budget // 1000}k >= {bar} | {measured} | {status} |")
     for record in _latest_make_train_per_cpu():
@@ -399,12 +399,13 @@ def write_benchmarks_md() -> None:
 
     experiments = {name: data for name in ("sample_efficiency", "ladder", "init_ablation") if (data := _results(name))}
     pixels, ladder = experiments.get("sample_efficiency"), experiments.get("ladder")
-    parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder, _results("long_budget"))]
+    long_budget = _results("long_budget")
+    parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder, long_budget)]
     commands = report_commands()
     parts += [experiment_section(name, data, commands) for name, data in experiments.items()]
-    long_budget = {"long_budget": data} if (data := _results("long_budget")) else {}
     parts += [long_budget_section(), probe_section(), make_train_section(), compute_section(), eigenspectrum_section(),
-              robustness_section(), retargeting_section(), OPEN_QUESTIONS, provenance_section({**experiments, **long_budget})]
+              robustness_section(), retargeting_section(), OPEN_QUESTIONS,
+              provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]
     (ROOT / "BENCHMARKS.md").write_text("\n".join(part for part in parts if part))
 
 
