@@ -164,12 +164,16 @@ SHARED_ABLATIONS = {
     # ... with the actor and temperature stepped every second gradient step (CURL's cadence): 0.96x the step
     "strides-2211-n-step-3-actor-every-2": {"hyper": {"n_step": 3, "actor_update_freq": 2},
                                             "features": {"conv_strides": (2, 2, 1, 1)}},
-    # ... with DrQ's averaging over K = M = 2 crops: about 1.5x the step (benchmarks/conv_strides.json)
-    "strides-2211-n-step-3-drq-k2-m2": {"hyper": {"n_step": 3, "target_augmentations": 2, "critic_augmentations": 2},
+    # ... with DrQ's averaging over K = M = 2 crops: about 1.5x the step (benchmarks/conv_strides.json). The levers on
+    # the SPR-form default pin float32, the precision of the default's 5 seeds, so that a CPU with native bf16 runs
+    # them as those seeds ran
+    "strides-2211-n-step-3-drq-k2-m2": {"hyper": {"n_step": 3, "target_augmentations": 2, "critic_augmentations": 2,
+                                                  "bf16": False},
                                         "features": {"conv_strides": (2, 2, 1, 1)}},
     # ... at the paper's 84 px crop from 92 px frames (the CPU profile's +-4 px shift) and batch 128: about 3.4x the step
     "strides-2211-n-step-3-84px-batch-128": {
-        "hyper": {"n_step": 3, "batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024}},
+        "hyper": {"n_step": 3, "batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024},
+                  "bf16": False},
         "features": {"conv_strides": (2, 2, 1, 1), "crop_size": 84}},
     # ... with the SPR-form latent loss, in which the Koopman rollout trains the encoder
     "strides-2211-n-step-3-self-predictive": {"hyper": {"n_step": 3}, "policy": {"self_predictive": True},
