@@ -23,6 +23,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from sb3_robokoop.augment import center_crop
+from sb3_robokoop.validation import check_int
 
 
 def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
@@ -91,9 +92,10 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         if conv_strides is None:
             return (2,) + (1,) * (num_layers - 1)
         strides = tuple(conv_strides)
-        if len(strides) != num_layers or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in strides):
+        if len(strides) != num_layers:
             raise ValueError(f"conv_strides must be {num_layers} positive integers (one per layer, num_layers={num_layers}), "
                              f"got {conv_strides!r}")
+        strides = tuple(check_int(f"conv_strides[{i}]", stride) for i, stride in enumerate(strides))
         size = crop_size
         for stride in strides:
             size = (size - 3) // stride + 1

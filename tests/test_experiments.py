@@ -113,9 +113,7 @@ def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run
 def test_every_run_on_disk_is_described_by_its_variant_or_as_an_unnamed_earlier_run():
     """A run folder whose name is no variant (an early run kept as it was made) says what it was, so the report's
     tables never call it the default."""
-    known = {"sac", *experiments.VARIANTS, *experiments.JOINT_ENCODER_VARIANTS, *experiments.SHARED_LATENT_VARIANTS,
-             *experiments.LATENT_256_VARIANTS, *experiments.INIT_VARIANTS, *experiments.LADDER_VARIANTS,
-             *experiments.SHARED_ABLATIONS}
+    known = {"sac", *experiments.VARIANT_SPECS}
     runs = {path.name for path in (ROOT / "benchmarks" / "runs").glob("*/*") if path.is_dir() and path.name != "configs"}
     unnamed = runs - known
     assert unnamed == set(experiments.UNNAMED_RUNS)

@@ -50,7 +50,7 @@ CASES = {
     "conv_strides of the wrong length": (lambda: RoboKoop("CnnPolicy", pixel_env(), policy_kwargs=_strides((2, 2))),
                                          r"conv_strides must be 4 positive integers .* got \(2, 2\)"),
     "conv_strides of zero": (lambda: RoboKoop("CnnPolicy", pixel_env(), policy_kwargs=_strides((2, 0, 1, 1))),
-                             "conv_strides must be 4 positive integers"),
+                             r"conv_strides\[1\] must be a positive integer, got 0"),
     "conv_strides leaving no feature map": (lambda: RoboKoop("CnnPolicy", pixel_env(), policy_kwargs=_strides((2, 2, 2, 2))),
                                             r"conv_strides=\(2, 2, 2, 2\) leave no feature map of a 28 px crop"),
     "n_envs=2": (lambda: RoboKoop("CnnPolicy", VecFrameStack(make_vec_env("RoboKoop/LinearPointMass-v0", n_envs=2), 3),

@@ -194,6 +194,9 @@ COMPARED = [*VARIANTS, "sac", *JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, 
 INIT_VARIANTS = {f"init-{mu}-{omega}": {"policy": {"mu_init": mu, "omega_init": omega, "actor_features": "shared",
                                                   "encoder_updates": "joint"}}
                  for mu in ("constant", "learnable") for omega in ("increasing", "random")}
+#: Every RoboKoop variant by name, across the groups above.
+VARIANT_SPECS = {**VARIANTS, **JOINT_ENCODER_VARIANTS, **SHARED_LATENT_VARIANTS, **LATENT_256_VARIANTS, **INIT_VARIANTS,
+                 **LADDER_VARIANTS, **SHARED_ABLATIONS}
 #: Variants whose CPU-profile runs were made while that profile's latent was the paper's 256 reals (until
 #: ``latent-64`` became its default): on the ``cpu`` profile they pin ``features_dim=256``, as they were run.
 CPU_LATENT_256 = {*JOINT_ENCODER_VARIANTS, *SHARED_LATENT_VARIANTS, *LATENT_256_VARIANTS, *INIT_VARIANTS,
@@ -235,8 +238,7 @@ SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency",
 
 def variant_spec(variant: str) -> dict:
     """What a RoboKoop variant changes: ``hyper`` (algorithm), ``policy``, ``features`` (encoder) and ``callback`` arguments."""
-    return {**VARIANTS, **JOINT_ENCODER_VARIANTS, **SHARED_LATENT_VARIANTS, **LATENT_256_VARIANTS, **INIT_VARIANTS,
-            **LADDER_VARIANTS, **SHARED_ABLATIONS}.get(variant, {})
+    return VARIANT_SPECS.get(variant, {})
 
 
 def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
