@@ -450,15 +450,22 @@ def test_eigenspectrum_shows_the_default_arms_models_and_their_own_start(tmp_pat
 
 
 def test_a_run_records_where_it_was_trained(tmp_path):
-    """provenance.json gains one entry per part of a run: the checkout's commit, the CPU, torch, threads and load."""
-    from sb3_robokoop.precision import cpu_model_name
+    """provenance.json gains one entry per part of a run: the checkout's commit, the CPU, the precision its bf16
+    setting gives there, torch, threads and load; the report says whether a CPU with native bf16 ran it in fp32."""
+    from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
+    from zoo_scripts import benchmarks_md
 
-    experiments.record_provenance(tmp_path, 1)
-    experiments.record_provenance(tmp_path, 2)
+    experiments.record_provenance(tmp_path, 1, False)
+    experiments.record_provenance(tmp_path, 2, True)
+    experiments.record_provenance(tmp_path, 2, "auto")
     parts = json.loads((tmp_path / "provenance.json").read_text())
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=experiments.ROOT, capture_output=True, text=True).stdout.strip()
-    assert [part["threads"] for part in parts] == [1, 2]
+    assert [part["threads"] for part in parts] == [1, 2, 2]
+    assert [part["bf16"] for part in parts] == [False, True, cpu_has_native_bf16()[0]]
     assert all(part["commit"] == head and part["cpu"] == cpu_model_name() and part["torch"] == th.__version__ for part in parts)
+    described = [benchmarks_md._precision({"native_bf16": native, "bf16": used}) for native, used in
+                 [(False, False), (True, True), (True, False)]]
+    assert described == ["no native bf16: fp32", "native bf16", "native bf16, run in fp32"]
 
 
 def _finished_sample_efficiency_run(root, variant: str, seed: int) -> dict[str, bytes]:

@@ -47,6 +47,14 @@ def _git_last_commit(path: Path) -> str:
     return out.stdout.strip() if out.returncode == 0 else ""
 
 
+def _precision(part: dict) -> str:
+    """Whether a run's CPU has native bf16 and, where it has, the precision the run used (a record without ``bf16``
+    predates that field; the runs that wrote one on a CPU with native bf16 used bf16)."""
+    if not part["native_bf16"]:
+        return "no native bf16: fp32"
+    return "native bf16" if part.get("bf16", True) else "native bf16, run in fp32"
+
+
 def _run_provenance(experiment: str, variant: str, seeds: list[int]) -> tuple[str, str, str, str, str]:
     """(commit, CPU, torch, threads, load) of a variant's runs: their provenance files, else the record of runs made
     before runs wrote one (``benchmarks/provenance.json``)."""
@@ -61,7 +69,7 @@ def _run_provenance(experiment: str, variant: str, seeds: list[int]) -> tuple[st
     def values(key: str) -> str:
         return ", ".join(sorted({str(part[key]) for part in parts}))
 
-    cpus = ", ".join(sorted({f"{p['cpu']} ({'native bf16' if p['native_bf16'] else 'no native bf16: fp32'})" for p in parts}))
+    cpus = ", ".join(sorted({f"{p['cpu']} ({_precision(p)})" for p in parts}))
     loads = [part["load_1min"] for part in parts]
     return commit, cpus, values("torch"), values("threads"), f"load {min(loads):g}-{max(loads):g} at start"
 

@@ -421,7 +421,7 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
            "--eval-episodes", str(eval_episodes), "-tb", _shown(log / "tb"), "--num-threads", str(threads),
            "--checkpoint-dir", _shown(log / "checkpoints"), "--checkpoint-freq", str(eval_every_env_steps // repeat)]
     print("[train]", " ".join(cmd), flush=True)
-    record_provenance(log, threads)
+    record_provenance(log, threads, _load_entry(config, task, profile).get("bf16", False))
     with open(log / "train.log", "a") as out:  # an interrupted run resumes exactly from its last checkpoint
         # this Python, relative where it lies inside the repository: the zoo writes its command line into command.txt
         subprocess.run([_shown(Path(sys.executable)), *cmd[1:]], check=True, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)
@@ -433,18 +433,20 @@ def current_commit(repository: Path = ROOT) -> str | None:
     return out.stdout.strip() or None
 
 
-def record_provenance(log: Path, threads: int) -> None:
-    """Append to ``<run>/provenance.json`` where this part of the run is trained: commit, CPU, precision, torch,
-    threads and the machine's load when it starts (a resumed run adds one entry per part)."""
+def record_provenance(log: Path, threads: int, bf16: bool | str = False) -> None:
+    """Append to ``<run>/provenance.json`` where this part of the run is trained: commit, CPU, whether it has native
+    bf16, the precision the run's ``bf16`` setting gives on it, torch, threads and the machine's load when it starts
+    (a resumed run adds one entry per part)."""
     import os
 
     import torch as th
 
-    from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
+    from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name, resolve_bf16
 
     path = log / "provenance.json"
     parts = json.loads(path.read_text()) if path.exists() else []
     parts.append({"commit": current_commit(), "cpu": cpu_model_name(), "native_bf16": cpu_has_native_bf16()[0],
+                  "bf16": resolve_bf16(bf16, th.device("cpu"))[0],
                   "torch": th.__version__, "threads": threads, "load_1min": round(os.getloadavg()[0], 1)})
     path.write_text(json.dumps(parts, indent=1))
 
