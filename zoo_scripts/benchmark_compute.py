@@ -585,6 +585,11 @@ def plot_prediction(results: dict) -> None:
     fig.savefig(OUT / "prediction_cost.png", dpi=110)
 
 
+#: The horizons the latent-prediction table shows: the default koopman_horizon and each 4x to 512; the JSON and
+#: the figure hold every measured horizon.
+TABLE_HORIZONS = (5, 32, 128, 512)
+
+
 def markdown(report: dict) -> str:
     lines = [f"Measured {report['date']} on {report['machine']} with `{report['command']}`.", "",
              "### Gradient step (median seconds)", "",
@@ -593,10 +598,10 @@ def markdown(report: dict) -> str:
     for name, row in report["gradient_step"].items():
         lines.append(f"| {name} | {row['robokoop_step_s']:.3f} | {row['curl_style_step_s']:.3f} | {row['sb3_sac_step_s']:.3f} | "
                      f"{row['robokoop_over_curl']:.2f} | {row['robokoop_over_sb3_sac']:.2f} |")
-    lines += ["", "### Latent prediction (MACs per sample / ms per batch of 128)", "",
+    lines += ["", "### Latent prediction (MACs per sample / ms per batch of 128; every horizon in the figure)", "",
               "| tau | " + " | ".join(report["prediction"]) + " |", "| --- |" + " --- |" * len(report["prediction"])]
     taus = next(iter(report["prediction"].values()))["tau"]
-    for i, tau in enumerate(taus):
+    for i, tau in ((i, tau) for i, tau in enumerate(taus) if tau in TABLE_HORIZONS):
         cells = [f"{row['macs'][i]:.3g} / {row['seconds'][i] * 1e3:.2f}" for row in report["prediction"].values()]
         lines.append(f"| {tau} | " + " | ".join(cells) + " |")
     r = report["replay"]
