@@ -173,7 +173,7 @@ def test_ladder_configs_are_the_state_profile_with_one_change(tmp_path, variant)
     assert entry.get("bf16", False) is (variant == "bf16")
     policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})
     changed = {k: v for k, v in policy_kwargs.items() if k not in eval(base["policy_kwargs"], {"dict": dict})}
-    assert changed == experiments.LADDER_VARIANTS[variant].get("policy", {})
+    assert changed == experiments.VARIANT_SPECS[variant].get("policy", {})
     sac_algo, sac_path = experiments.variant_config("sac", "cartpole-swingup", "state", tmp_path)
     assert sac_algo == "sac" and yaml.safe_load(sac_path.read_text()) == {
         "RoboKoop/cartpole-swingup-state-v0": {"policy": "MlpPolicy", "n_timesteps": 12500}}  # all of SB3's defaults

@@ -115,7 +115,6 @@ LADDER_VARIANTS = {
     "own-head": {"policy": {"actor_features": "own_head", "encoder_updates": "joint"}},
     "per-step-control": {"policy": {"actor_features": "shared", "control": "per_step", "encoder_updates": "joint"}},
     "mlp-actor": {"policy": {"actor_features": "shared", "controller": "mlp", "encoder_updates": "joint"}},
-    "bf16": {"hyper": {"bf16": True}},
 }
 #: Ablations run on both the state ladder and pixels (``sample-efficiency --variants n-step-3``); ``features``:
 #: encoder arguments (``features_extractor_kwargs``).
@@ -184,6 +183,9 @@ SHARED_ABLATIONS = {
                                           "features": {"conv_strides": (2, 2, 1, 1)}},
     # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
     "fp32": {"hyper": {"bf16": False}},
+    # bf16 autocast forced on: what bf16="auto" runs on a CPU with native bf16, against the float32 the CPU profile's
+    # published seeds ran in
+    "bf16": {"hyper": {"bf16": True}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
