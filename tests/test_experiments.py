@@ -315,6 +315,33 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     assert f"| random actions | | | {random['mean']:.1f} ± {random['std']:.1f} | | | |" in report
 
 
+def test_the_provenance_table_names_a_torch_version_every_run_shares_once(tmp_path, monkeypatch):
+    """Runs trained with one torch get it in a line above the table and no torch column; runs with two keep the
+    column, and a row per version."""
+    from zoo_scripts import benchmarks_md
+
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
+    part = {"commit": "abc1234", "cpu": "CPU A", "native_bf16": True, "bf16": False, "threads": 1, "load_1min": 0.5}
+
+    def table(torch_versions):
+        for variant, version in zip(("one", "two"), torch_versions):
+            folder = tmp_path / "runs" / "sample_efficiency" / variant / "seed0"
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / "provenance.json").write_text(json.dumps([{**part, "torch": version, "threads": len(variant)}]))
+        data = {"sample_efficiency": {"results": {"one": {"seeds": [0]}, "two": {"seeds": [0]}}, "same_run": {}}}
+        return benchmarks_md.provenance_section(data).splitlines()
+
+    shared = table(["2.13.0+cpu", "2.13.0+cpu"])
+    assert "Every run: torch 2.13.0+cpu." in shared
+    assert "| experiment | variants | last commit | CPU | threads | load |" in shared
+    assert "| sample efficiency | one, two |  | CPU A (native bf16, run in fp32) | 3 | load 0.5-0.5 at start |" in shared
+    mixed = table(["2.13.0+cpu", "2.5.1"])
+    assert not any(line.startswith("Every run") for line in mixed)
+    assert "| sample efficiency | one |  | CPU A (native bf16, run in fp32) | 2.13.0+cpu | 3 | load 0.5-0.5 at start |" in mixed
+    assert "| sample efficiency | two |  | CPU A (native bf16, run in fp32) | 2.5.1 | 3 | load 0.5-0.5 at start |" in mixed
+
+
 def test_a_run_of_one_variant_republishes_the_current_arms(tmp_path, monkeypatch):
     """After ``ladder --variants drq-k2`` the ladder's JSON still holds ``robokoop`` (read from the run it is the same
     as) and ``sac``, not only the variants found as folders or named on the command line."""
@@ -465,7 +492,7 @@ def test_a_run_records_where_it_was_trained(tmp_path):
     assert all(part["commit"] == head and part["cpu"] == cpu_model_name() and part["torch"] == th.__version__ for part in parts)
     described = [benchmarks_md._precision({"native_bf16": native, "bf16": used}) for native, used in
                  [(False, False), (True, True), (True, False)]]
-    assert described == ["no native bf16: fp32", "native bf16", "native bf16, run in fp32"]
+    assert described == ["no native bf16: fp32", "native bf16, run in bf16", "native bf16, run in fp32"]
 
 
 def _finished_sample_efficiency_run(root, variant: str, seed: int) -> dict[str, bytes]:

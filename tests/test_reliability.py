@@ -108,11 +108,12 @@ def test_crash_while_saving_keeps_the_previous_checkpoint(tmp_path, monkeypatch)
     assert restored.num_timesteps == 60
 
 
-#: The CPU profile's code paths (bf16 autocast, channels-last convolutions, prediction on a quarter of the batch)
-#: on the small test images, beside the fp32 default.
+#: The CPU profile's code paths (channels-last convolutions, prediction on a quarter of the batch) with bf16
+#: autocast, the option that halves the step where the CPU has native bf16, on the small test images, beside the
+#: fp32 default.
 PROFILES = {
     "fp32": {},
-    "cpu profile": dict(bf16=True, prediction_batch_fraction=0.25,
+    "bf16 and channels_last": dict(bf16=True, prediction_batch_fraction=0.25,
                         policy_kwargs={**SMALL_POLICY, "features_extractor_kwargs": {
                             **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True}}),
     "per-loss encoder": dict(policy_kwargs={**SMALL_POLICY, "encoder_updates": "per_loss"}),
@@ -154,7 +155,8 @@ RESUME_ENVS = {"point mass": dict(env_id="RoboKoop/LinearPointMass-v0"),
 
 
 @pytest.mark.parametrize("checkpoint_at,profile,task", [(30, "fp32", "point mass"), (130, "fp32", "point mass"),
-                                                        (130, "cpu profile", "point mass"), (130, "per-loss encoder", "point mass"),
+                                                        (130, "bf16 and channels_last", "point mass"),
+                                                        (130, "per-loss encoder", "point mass"),
                                                         (130, "prediction to encoder", "point mass"),
                                                         (130, "wrapped buffer", "point mass"),
                                                         (130, "fp32", "cartpole")])

@@ -11,7 +11,7 @@
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
-   configuration (100 -> 84 px, batch 128, fp32) and at the CPU profile (72 -> 64, batch 64, bf16 where native);
+   configuration (100 -> 84 px, batch 128, fp32) and at the CPU profile (72 -> 64, batch 64, fp32);
 2. latent prediction cost for horizons 5..512: spectral (Vandermonde, FFT), dense Koopman,
    MLP, GRU and Transformer dynamics of the same width: multiply-accumulates and wall time;
 3. replay memory per transition and sampling time against SB3's ReplayBuffer;
@@ -75,14 +75,14 @@ from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
 from sb3_robokoop.robokoop.robokoop import soft_update
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
-#: The CPU profile's step as it trains: bf16 where the CPU computes it natively, float32 elsewhere (``bf16="auto"``).
-CPU_PROFILE = "CPU profile (72->64 px, batch 64, bf16 where native)"
+#: The CPU profile's step as it trains: float32, channels_last convolutions (``--precision`` times bf16 beside it).
+CPU_PROFILE = "CPU profile (72->64 px, batch 64, fp32)"
 CONFIGS = {
     "paper (100->84 px, batch 128, fp32)": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=0.25,
                                                 features=256),
     "paper, prediction on the whole batch": dict(size=100, crop=84, batch=128, bf16=False, channels_last=False, fraction=1.0,
                                                  features=256),
-    CPU_PROFILE: dict(size=72, crop=64, batch=64, bf16="auto", channels_last=True, fraction=0.25, features=64,
+    CPU_PROFILE: dict(size=72, crop=64, batch=64, bf16=False, channels_last=True, fraction=0.25, features=64,
                       strides=(2, 2, 1, 1), n_step=3, policy=dict(self_predictive=True)),
 }
 
@@ -246,7 +246,7 @@ def bench_render(repeats: int) -> dict:
 def bench_relu(repeats: int) -> dict:
     """The CPU profile's gradient step with the encoders' ReLUs in place against out of place (medians, interleaved).
 
-    In the precision this CPU trains in (``bf16="auto"``); one model, its ReLU modules switched between the rounds.
+    In the CPU profile's float32; one model, its ReLU modules switched between the rounds.
     """
     model = robokoop_model(CONFIGS[CPU_PROFILE])
     relus = [m for encoder in (model.policy.encoder, model.policy.key_encoder) for m in encoder.modules() if isinstance(m, nn.ReLU)]
@@ -335,8 +335,8 @@ def bench_cadence(repeats: int) -> dict:
     """Forms of the CPU profile's gradient step, each against the default, interleaved: the one-step target it replaced
     (``n_step=1``: its key encoder encodes o_{t+1} once for the target and the first prediction target, where the 3-step
     target's o_{t+3} is another image), the actor and the temperature every second step (CURL's cadence,
-    ``actor_update_freq=2``) and the prediction loss on an eighth of the batch instead of a quarter. bf16 as the
-    profile's ``auto`` resolves it on this CPU. Seconds per gradient step, the mean of two consecutive steps (one with
+    ``actor_update_freq=2``) and the prediction loss on an eighth of the batch instead of a quarter, in the
+    profile's float32. Seconds per gradient step, the mean of two consecutive steps (one with
     and one without the actor at cadence 2)."""
     profile = CONFIGS[CPU_PROFILE]
     variants = {"default (3-step targets, actor every step, 1/4 of the batch predicted)": {},
@@ -383,7 +383,7 @@ def bench_actor_forms(repeats: int) -> dict:
 
 
 def bench_strides(repeats: int) -> dict:
-    """The CPU profile's step (bf16 as ``auto`` resolves it here) with CURL's strides, the profile's earlier default,
+    """The CPU profile's step (float32) with CURL's strides, the profile's earlier default,
     and with its second stride-2 convolution, at batch 64 and 128, interleaved; seconds per gradient step and the
     ratio to CURL's strides."""
     profile = CONFIGS[CPU_PROFILE]

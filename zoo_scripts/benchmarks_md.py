@@ -31,8 +31,8 @@ OPEN_QUESTIONS = """## Open questions
 
 - The default's 744.0 over 5 seeds at 100k is 15 below DrQ's 759. Its curve mean leads contrastive-only's by
   59.0 ± 30.6 (paired); without the SPR-form loss it trailed by 60.9 ± 61.6.
-- Those 5 seeds ran in fp32; the 500k seed ran in bf16 (native) and stood at 326.8 at 100k, below all five
-  (646.8-832.5). bf16 against fp32 on this default is not measured over seeds.
+- In bf16 the default reached 326.8, 308.7 and 772.3 at 100k (seeds 0-2) against 646.8-832.5 in fp32; why two
+  seeds stalled near 300 is not isolated, so the CPU profile trains in fp32.
 - With mu fixed at -0.2 the default's modes end on the unit circle (max |lambda| 0.993-0.997); the dense and
   learnable-mu arms of an earlier default learned contracting ones.
 - Zen 1's 58.6-min `make train` predates the SPR-form loss (1.03x the step): up to 60.4 now.
@@ -52,7 +52,7 @@ def _precision(part: dict) -> str:
     predates that field; the runs that wrote one on a CPU with native bf16 used bf16)."""
     if not part["native_bf16"]:
         return "no native bf16: fp32"
-    return "native bf16" if part.get("bf16", True) else "native bf16, run in fp32"
+    return "native bf16, run in bf16" if part.get("bf16", True) else "native bf16, run in fp32"
 
 
 def _run_provenance(experiment: str, variant: str, seeds: list[int]) -> tuple[str, str, str, str, str]:
@@ -105,8 +105,9 @@ SAME_ARITHMETIC = ("The EPYCs of family 23 (Zen 1) and 25 (Zen 3) compute alike:
 
 
 def provenance_section(experiments: dict[str, dict]) -> str:
-    lines = ["## Provenance", "", SAME_ARITHMETIC, "", "| experiment | variants | last commit | CPU | torch | threads | load |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    """Where each experiment's runs were trained, one row per group of variants that share CPU, torch, threads and
+    load; a torch version that every row shares is named once above the table instead of in a column."""
+    rows = []
     for name, data in experiments.items():
         groups: dict[tuple, list[str]] = {}
         commits: dict[tuple, set[str]] = {}
@@ -117,8 +118,15 @@ def provenance_section(experiments: dict[str, dict]) -> str:
             groups.setdefault(tuple(rest), []).append(variant)
             commits.setdefault(tuple(rest), set()).add(commit)
         for key, variants in groups.items():
-            lines.append(f"| {name.replace('_', ' ')} | {', '.join(variants)} | {', '.join(sorted(c for c in commits[key] if c))} | "
-                         + " | ".join(key) + " |")
+            rows.append([name.replace('_', ' '), ', '.join(variants), ', '.join(sorted(c for c in commits[key] if c)), *key])
+    header = ["experiment", "variants", "last commit", "CPU", "torch", "threads", "load"]
+    torch_versions = {row[4] for row in rows}
+    lines = ["## Provenance", "", SAME_ARITHMETIC, ""]
+    if len(torch_versions) == 1:
+        lines += [f"Every run: torch {torch_versions.pop()}.", ""]
+        header, rows = header[:4] + header[5:], [row[:4] + row[5:] for row in rows]
+    lines += ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
 
 

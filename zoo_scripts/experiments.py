@@ -163,16 +163,12 @@ SHARED_ABLATIONS = {
     # ... with the actor and temperature stepped every second gradient step (CURL's cadence): 0.96x the step
     "strides-2211-n-step-3-actor-every-2": {"hyper": {"n_step": 3, "actor_update_freq": 2},
                                             "features": {"conv_strides": (2, 2, 1, 1)}},
-    # ... with DrQ's averaging over K = M = 2 crops: about 1.5x the step (benchmarks/conv_strides.json). The levers on
-    # the SPR-form default pin float32, the precision of the default's 5 seeds, so that a CPU with native bf16 runs
-    # them as those seeds ran
-    "strides-2211-n-step-3-drq-k2-m2": {"hyper": {"n_step": 3, "target_augmentations": 2, "critic_augmentations": 2,
-                                                  "bf16": False},
+    # ... with DrQ's averaging over K = M = 2 crops: about 1.5x the step (benchmarks/conv_strides.json)
+    "strides-2211-n-step-3-drq-k2-m2": {"hyper": {"n_step": 3, "target_augmentations": 2, "critic_augmentations": 2},
                                         "features": {"conv_strides": (2, 2, 1, 1)}},
     # ... at the paper's 84 px crop from 92 px frames (the CPU profile's +-4 px shift) and batch 128: about 3.4x the step
     "strides-2211-n-step-3-84px-batch-128": {
-        "hyper": {"n_step": 3, "batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024},
-                  "bf16": False},
+        "hyper": {"n_step": 3, "batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024}},
         "features": {"conv_strides": (2, 2, 1, 1), "crop_size": 84}},
     # ... with the SPR-form latent loss, in which the Koopman rollout trains the encoder
     "strides-2211-n-step-3-self-predictive": {"hyper": {"n_step": 3}, "policy": {"self_predictive": True},
@@ -181,10 +177,7 @@ SHARED_ABLATIONS = {
     # nonlinear lift of the trunk, as the contrastive arm's MLP actor (two hidden layers of 1024) does
     "strides-2211-n-step-3-lifted-head": {"hyper": {"n_step": 3}, "policy": {"actor_head_arch": [1024]},
                                           "features": {"conv_strides": (2, 2, 1, 1)}},
-    # the CPU profile in float32 throughout: what bf16="auto" runs on a CPU without native bf16 (AVX2 only)
-    "fp32": {"hyper": {"bf16": False}},
-    # bf16 autocast forced on: what bf16="auto" runs on a CPU with native bf16, against the float32 the CPU profile's
-    # published seeds ran in
+    # bf16 autocast on every CPU: what the CPU profile's earlier bf16="auto" ran on a CPU with native bf16
     "bf16": {"hyper": {"bf16": True}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).

@@ -6,7 +6,7 @@
 # n_timesteps counts AGENT steps (after action repeat). The paper's budgets are environment
 # steps: 100k env steps = 100_000 / action_repeat agent steps; 500k likewise.
 #
-# The CPU profile for a laptop is robokoop_cpu.yml beside this file (same ids, smaller crop and batch, bf16).
+# The CPU profile for a laptop is robokoop_cpu.yml beside this file (same ids, smaller crop and batch).
 
 default: &paper
   policy: 'CnnPolicy'

@@ -4,8 +4,8 @@
 # convolution (conv_strides 2, 2, 1, 1: as good over 3 seeds at 0.46x the gradient step, README),
 # 3-step TD targets (n_step 3: higher at 100k over 3 seeds at no cost per step, README), the SPR-form latent
 # loss (self_predictive: the Koopman rollout trains the encoder against EMA targets; higher at 100k over 5
-# seeds at 1.03x the step, README), bf16 autocast, and channels_last convolutions. n_timesteps counts agent
-# steps (see robokoop.yml).
+# seeds at 1.03x the step, README) and channels_last convolutions, in float32 (bf16 autocast learned less on a
+# CPU with native bf16, README). n_timesteps counts agent steps (see robokoop.yml).
 
 default: &cpu
   policy: 'CnnPolicy'
@@ -24,7 +24,7 @@ default: &cpu
   alpha_beta: 0.5
   koopman_horizon: 5
   koopman_coef: 0.1
-  bf16: auto  # bf16 autocast where the CPU has native bf16 (AVX512_BF16 or AMX), else fp32
+  bf16: False  # float32: "auto" (bf16 autocast where the CPU has native bf16) halves the step there but learned less
   policy_kwargs: "dict(net_arch=[1024, 1024], features_extractor_kwargs=dict(features_dim=64, crop_size=64, frame_stack=3, num_layers=4, num_filters=32, channels_last=True, conv_strides=(2, 2, 1, 1)), lqr_horizon=5, self_predictive=True)"
 
 RoboKoop/cartpole-swingup-v0:
