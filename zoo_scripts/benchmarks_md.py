@@ -120,11 +120,13 @@ def provenance_section(experiments: dict[str, dict]) -> str:
         for key, variants in groups.items():
             rows.append([name.replace('_', ' '), ', '.join(variants), ', '.join(sorted(c for c in commits[key] if c)), *key])
     header = ["experiment", "variants", "last commit", "CPU", "torch", "threads", "load"]
-    torch_versions = {row[4] for row in rows}
+    column = header.index("torch")
+    torch_versions = {row[column] for row in rows}
     lines = ["## Provenance", "", SAME_ARITHMETIC, ""]
     if len(torch_versions) == 1:
         lines += [f"Every run: torch {torch_versions.pop()}.", ""]
-        header, rows = header[:4] + header[5:], [row[:4] + row[5:] for row in rows]
+        for row in (header, *rows):
+            del row[column]
     lines += ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
