@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV ?= .venv
 TORCH ?= torch==2.13.0
 ENV_ID ?= RoboKoop/cartpole-swingup-v0
-TRAIN_ARGS ?= --eval-freq 1250 --eval-episodes 5
+TRAIN_ARGS ?= --eval-freq 1250 --eval-episodes 5 -tb runs
 CHECKPOINT_DIR ?= checkpoints/$(ENV_ID)
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -33,6 +33,7 @@ system-libs:
 
 # Train RoboKoop on the default task through the RL Zoo (CPU profile), with a progress bar; the model is saved under logs/.
 # Checkpoints go atomically to $(CHECKPOINT_DIR) every 2500 steps: after a crash, `make train` again resumes the run exactly.
+# TensorBoard logs go to runs/ (`tensorboard --logdir runs`; docs/diagnostics.md says what each curve shows).
 train: setup
 	$(PY) zoo_scripts/train.py --algo robokoop --env $(ENV_ID) -conf hyperparams/robokoop_cpu.yml --progress \
 		--checkpoint-dir $(CHECKPOINT_DIR) --checkpoint-freq 2500 $(TRAIN_ARGS)

@@ -508,6 +508,7 @@ def test_foreign_zip_is_refused(tmp_path):
 def test_bad_hyperparameters_name_themselves():
     for kwargs, match in [(dict(koopman_horizon=0), "koopman_horizon"), (dict(encoder_tau=2.0), "encoder_tau"),
                           (dict(koopman_coef=-1.0), "koopman_coef"),
+                          (dict(diagnostics_interval=0), "diagnostics_interval must be a positive integer, got 0"),
                           (dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": "yes"}),
                            "prediction_trains_encoder must be True or False"),
                           (dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": True, "actor_features": "shared"}),

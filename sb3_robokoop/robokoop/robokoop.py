@@ -155,7 +155,8 @@ class RoboKoop(SAC):
         augmentations of o_t, each against the same (averaged) target (1: one). The contrastive loss, the
         prediction loss and the actor use the first. Each extra one costs B more encoder forwards and backwards,
         the dearest part of a step.
-    :param diagnostics_interval: gradient steps between closed-loop spectral-radius logs.
+    :param diagnostics_interval: gradient steps between diagnostics: each loss's gradient norm at the encoder,
+        the actor's and critic's latent spreads, the LQR gain and the closed-loop spectral radius.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"CnnPolicy": CnnPolicy, "MlpPolicy": MlpPolicy}
@@ -204,7 +205,8 @@ class RoboKoop(SAC):
     ) -> None:
         for name, value in (("koopman_horizon", koopman_horizon), ("actor_update_freq", actor_update_freq),
                             ("batch_size", batch_size), ("n_step", n_step),
-                            ("target_augmentations", target_augmentations), ("critic_augmentations", critic_augmentations)):
+                            ("target_augmentations", target_augmentations), ("critic_augmentations", critic_augmentations),
+                            ("diagnostics_interval", diagnostics_interval)):
             check_int(name, value)
         self.target_augmentations, self.critic_augmentations = target_augmentations, critic_augmentations
         if n_step > koopman_horizon:
