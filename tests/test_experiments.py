@@ -334,12 +334,28 @@ def test_the_provenance_table_names_a_torch_version_every_run_shares_once(tmp_pa
 
     shared = table(["2.13.0+cpu", "2.13.0+cpu"])
     assert "Every run: torch 2.13.0+cpu." in shared
-    assert "| experiment | variants | last commit | CPU | threads | load |" in shared
-    assert "| sample efficiency | one, two |  | CPU A (native bf16, run in fp32) | 3 | load 0.5-0.5 at start |" in shared
+    assert "| experiment | variants | last commit | CPU | threads | 1-min load at start |" in shared
+    assert "| sample efficiency | one, two |  | CPU A (native bf16, run in fp32) | 3 | 0.5 |" in shared
     mixed = table(["2.13.0+cpu", "2.5.1"])
     assert not any(line.startswith("Every run") for line in mixed)
-    assert "| sample efficiency | one |  | CPU A (native bf16, run in fp32) | 2.13.0+cpu | 3 | load 0.5-0.5 at start |" in mixed
-    assert "| sample efficiency | two |  | CPU A (native bf16, run in fp32) | 2.5.1 | 3 | load 0.5-0.5 at start |" in mixed
+    assert "| sample efficiency | one |  | CPU A (native bf16, run in fp32) | 2.13.0+cpu | 3 | 0.5 |" in mixed
+    assert "| sample efficiency | two |  | CPU A (native bf16, run in fp32) | 2.5.1 | 3 | 0.5 |" in mixed
+
+
+def test_the_provenance_table_gives_the_range_of_the_loads_its_runs_started_under(tmp_path, monkeypatch):
+    from zoo_scripts import benchmarks_md
+
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
+    part = {"commit": "abc1234", "cpu": "CPU A", "native_bf16": False, "torch": "2.13.0+cpu", "threads": 1}
+    for seed, loads in enumerate([[1.25, 0.5], [2.0]]):  # a resumed seed has a part per start
+        folder = tmp_path / "runs" / "sample_efficiency" / "one" / f"seed{seed}"
+        folder.mkdir(parents=True)
+        (folder / "provenance.json").write_text(json.dumps([{**part, "load_1min": load} for load in loads]))
+    data = {"sample_efficiency": {"results": {"one": {"seeds": [0, 1]}}, "same_run": {}}}
+    assert "| sample efficiency | one |  | CPU A (no native bf16: fp32) | 1 | 0.5-2 |" in benchmarks_md.provenance_section(data)
+    data["sample_efficiency"]["results"]["one"]["seeds"] = [1]
+    assert "| sample efficiency | one |  | CPU A (no native bf16: fp32) | 1 | 2 |" in benchmarks_md.provenance_section(data)
 
 
 def test_a_run_of_one_variant_republishes_the_current_arms(tmp_path, monkeypatch):

@@ -70,8 +70,8 @@ def _run_provenance(experiment: str, variant: str, seeds: list[int]) -> tuple[st
         return ", ".join(sorted({str(part[key]) for part in parts}))
 
     cpus = ", ".join(sorted({f"{p['cpu']} ({_precision(p)})" for p in parts}))
-    loads = [part["load_1min"] for part in parts]
-    return commit, cpus, values("torch"), values("threads"), f"load {min(loads):g}-{max(loads):g} at start"
+    low, high = min(part["load_1min"] for part in parts), max(part["load_1min"] for part in parts)
+    return commit, cpus, values("torch"), values("threads"), f"{low:g}" if low == high else f"{low:g}-{high:g}"
 
 
 def _results(name: str) -> dict | None:
@@ -119,7 +119,7 @@ def provenance_section(experiments: dict[str, dict]) -> str:
             commits.setdefault(tuple(rest), set()).add(commit)
         for key, variants in groups.items():
             rows.append([name.replace('_', ' '), ', '.join(variants), ', '.join(sorted(c for c in commits[key] if c)), *key])
-    header = ["experiment", "variants", "last commit", "CPU", "torch", "threads", "load"]
+    header = ["experiment", "variants", "last commit", "CPU", "torch", "threads", "1-min load at start"]
     column = header.index("torch")
     torch_versions = {row[column] for row in rows}
     lines = ["## Provenance", "", SAME_ARITHMETIC, ""]
