@@ -70,7 +70,8 @@ def _run_provenance(experiment: str, variant: str, seeds: list[int]) -> tuple[st
         return ", ".join(sorted({str(part[key]) for part in parts}))
 
     cpus = ", ".join(sorted({f"{p['cpu']} ({_precision(p)})" for p in parts}))
-    low, high = min(part["load_1min"] for part in parts), max(part["load_1min"] for part in parts)
+    loads = [part["load_1min"] for part in parts]
+    low, high = min(loads), max(loads)
     return commit, cpus, values("torch"), values("threads"), f"{low:g}" if low == high else f"{low:g}-{high:g}"
 
 
