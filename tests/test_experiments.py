@@ -615,6 +615,9 @@ def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figure
         data["results"]["robokoop"]["curves"][0] = {"env_steps": [450_000, 500_000], "mean_return": [900.0, reached]}
         row = next(row for row in benchmarks_md.targets_section(None, None, data).splitlines() if "500k >= 841" in row)
         assert row.endswith(f"| {reached:.1f} | {status} |")
+    del data["results"]["robokoop"]  # only other arms reached the long budget: the default's row says so
+    row = next(row for row in benchmarks_md.targets_section(None, None, data).splitlines() if "500k >= 841" in row)
+    assert row.endswith("the default's seed 0 at 500k >= 841 | not run | not yet 500k |")
 
 
 def test_the_contrastive_target_is_the_paired_curve_mean_difference_against_its_standard_error():

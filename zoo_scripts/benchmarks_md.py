@@ -37,7 +37,7 @@ OPEN_QUESTIONS = """## Open questions
   learnable-mu arms of an earlier default learned contracting ones.
 - Zen 1's 58.6-min `make train` predates the SPR-form loss (1.03x the step): up to 60.4 now.
 - The paper's 864 at "100k" sits beside 150 000 train steps (agent steps in CURL-style code: 1.2M env steps). As
-  env steps it is 120 above the default's 744.0; as agent steps it lies past 500k, where seed 0 reached 795.1.
+  env steps it is 120 above the default's 744.0; as agent steps it lies past 500k, where seed 0 reached 795.1 in bf16.
 """
 
 
@@ -342,14 +342,17 @@ def targets_section(pixels: dict | None, ladder: dict | None, long_budget: dict 
             error_text = "" if error is None else f" ± {error:.1f} (standard error)"
             lines.append(f"| pixels: RoboKoop above contrastive-only in the curve mean, by more than one standard error, 5 seeds | "
                          f"{gap:+.1f}{error_text} on the seeds both ran ({', '.join(map(str, seeds))}) | {status} |")
-    if long_budget and "robokoop" in long_budget["results"]:
+    if long_budget:
         name, budget = LONG_BUDGET_BAR
         bar = long_budget["published"][name][0]
-        row = long_budget["results"]["robokoop"]
+        row = long_budget["results"].get("robokoop", {"seeds": [0], "curves": [None]})  # a run not started: "not run"
         for seed, curve in zip(row["seeds"], row["curves"]):
-            at = dict(zip(curve["env_steps"], curve["mean_return"]))
-            measured, status = (f"{at[budget]:.1f}", "met" if at[budget] >= bar else "missed") if budget in at else \
-                (f"{curve['mean_return'][-1]:.1f} at {curve['env_steps'][-1] // 1000}k", f"not yet {budget // 1000}k")
+            at = dict(zip(curve["env_steps"], curve["mean_return"])) if curve else {}
+            if budget in at:
+                measured, status = f"{at[budget]:.1f}", "met" if at[budget] >= bar else "missed"
+            else:
+                measured = f"{curve['mean_return'][-1]:.1f} at {curve['env_steps'][-1] // 1000}k" if curve else "not run"
+                status = f"not yet {budget // 1000}k"
             lines.append(f"| pixels (moonshot, {name}'s published {budget // 1000}k): the default's seed {seed} at "
                          f"{budget // 1000}k >= {bar} | {measured} | {status} |")
     for record in _latest_make_train_per_cpu():
@@ -375,7 +378,7 @@ def long_budget_section() -> str:
               and f"long_budget/{v}" not in data["same_run"].values())]  # not again under its own name
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
              f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the other rows "
-             "earlier defaults. A seed marked * continues its arm's 100k run from that run's final checkpoint; the others "
+             "named as in the ablation table. A seed marked * continues its arm's 100k run from that run's final checkpoint; the others "
              "trained from the start. "
              "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
              "| arm | seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- | --- |" + " --- |" * len(steps)]

@@ -221,7 +221,8 @@ LONG_BUDGET_SOURCE = "sample_efficiency"
 #: The few ablations drawn beside the default in each experiment's second figure.
 ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", "self-predictive", "strides-2211-batch-128",
                                          "strides-2211-n-step-3", "strides-2211-n-step-3-self-predictive"],
-                    "ladder": ["robokoop", "self-predictive", "self-predictive-head", "drq-k2", "prediction-to-encoder"]}
+                    "ladder": ["robokoop", "self-predictive", "self-predictive-head", "drq-k2", "prediction-to-encoder"],
+                    "long_budget": ["robokoop", "bf16", "strides-2211-n-step-3"]}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
 SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency", "robokoop-shared"),
@@ -621,7 +622,8 @@ def summarise(experiment: str, variants: list[str], args) -> None:
         reference["random actions"] = report["random_return"]["mean"]
         title = f"{args.env}: {experiment.replace('_', ' ')}"
         current = {v: results[v] for v in CURRENT_ARMS[experiment] if v in results}
-        plot_curves(current, reference, BENCH / f"{experiment}_{args.env}.png", f"{title}, current arms")
+        if current:
+            plot_curves(current, reference, BENCH / f"{experiment}_{args.env}.png", f"{title}, current arms")
         ablations = {v: results[v] for v in ABLATION_FIGURES.get(experiment, []) if v in results}
         if len(ablations) > 1:
             plot_curves(ablations, {"random actions": reference["random actions"]},
