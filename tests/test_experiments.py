@@ -63,7 +63,10 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
     policy_kwargs, base_kwargs = (eval(e.pop("policy_kwargs"), {"dict": dict}) for e in (entry, base))
     callback = {"callback": [{"sb3_robokoop.callbacks.AuxiliaryLossCallback": spec["callback"]}]} if "callback" in spec else {}
     one_step = {"n_step": 1} if profile == "cpu" and variant in experiments.CPU_ONE_STEP_TARGETS else {}  # run with them
-    assert entry == {**base, **one_step, **spec.get("hyper", {}), **callback}
+    hyper = dict(spec.get("hyper", {}))
+    if "env_kwargs" in hyper:  # the variant's frame keys over the profile's: its shadow map stays
+        hyper["env_kwargs"] = {**base.get("env_kwargs", {}), **hyper["env_kwargs"]}
+    assert entry == {**base, **one_step, **hyper, **callback}
     expected = {**base_kwargs, **spec.get("policy", {})}
     expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
     if profile == "cpu" and variant in experiments.CPU_LATENT_256:  # run while the CPU profile's latent was 256

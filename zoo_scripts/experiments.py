@@ -168,7 +168,7 @@ SHARED_ABLATIONS = {
                                         "features": {"conv_strides": (2, 2, 1, 1)}},
     # ... at the paper's 84 px crop from 92 px frames (the CPU profile's +-4 px shift) and batch 128: about 3.4x the step
     "strides-2211-n-step-3-84px-batch-128": {
-        "hyper": {"n_step": 3, "batch_size": 128, "env_kwargs": {"height": 92, "width": 92, "shadow_size": 1024}},
+        "hyper": {"n_step": 3, "batch_size": 128, "env_kwargs": {"height": 92, "width": 92}},
         "features": {"conv_strides": (2, 2, 1, 1), "crop_size": 84}},
     # ... with the SPR-form latent loss, in which the Koopman rollout trains the encoder
     "strides-2211-n-step-3-self-predictive": {"hyper": {"n_step": 3}, "policy": {"self_predictive": True},
@@ -314,7 +314,8 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         spec = variant_spec(variant)
         spec = {**spec, **{part: {**pins, **spec.get(part, {})}
                            for part, pins in earlier_cpu_profile_pins(variant, profile).items()}}
-        entry.update(spec.get("hyper", {}))
+        for key, value in spec.get("hyper", {}).items():  # env_kwargs: the variant's keys over the profile's
+            entry[key] = {**entry.get(key, {}), **value} if isinstance(value, dict) else value
         if spec.get("policy") or spec.get("features"):
             policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
             policy_kwargs.update(spec.get("policy", {}))
