@@ -113,6 +113,20 @@ def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run
     assert regenerated.get("n_step", 1) == ran_with.get("n_step", 1)  # RoboKoop's n_step defaults to 1
 
 
+def test_a_variant_run_on_the_current_default_is_described_by_what_it_changes_from_the_profile():
+    """The report's change column: a variant without earlier-default pins names only the values that differ from the
+    profile's YAML; a variant run under an earlier default keeps its spec whole."""
+    base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_cpu.yml").read_text())["RoboKoop/cartpole-swingup-v0"]
+    features = eval(base["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]
+    assert base["n_step"] == 3 and features["conv_strides"] == (2, 2, 1, 1) and base["env_kwargs"]["height"] == 72
+    lever = experiments.describe_variant("strides-2211-n-step-3-84px-batch-128")  # sets n_step=3 and the strides too
+    assert lever == "batch_size=128, env_kwargs={'height': 92, 'width': 92}, crop_size=84"
+    assert experiments.describe_variant("strides-2211-n-step-3-self-predictive") == "(default)"
+    assert experiments.describe_variant("contrastive-strides-2211-n-step-3") == \
+        "controller='mlp', self_predictive=False, callback prediction_coef=0.0"
+    assert experiments.describe_variant("strides-2211-n-step-3") == "n_step=3, conv_strides=(2, 2, 1, 1)"  # pinned
+
+
 def test_every_run_on_disk_is_described_by_its_variant_or_as_an_unnamed_earlier_run():
     """A run folder whose name is no variant (an early run kept as it was made) says what it was, so the report's
     tables never call it the default."""

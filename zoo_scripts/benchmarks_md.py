@@ -183,7 +183,7 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
         pin_marks: dict[str, str] = {}  # the earlier defaults kept, each under one mark: [a], [b], ...
         for variant in others:
             row = data["results"][variant]
-            change = describe_variant(variant)
+            change = describe_variant(variant, data["profile"], data["task"])
             if pins := describe_pins(variant, data["profile"]):
                 change += f" [{pin_marks.setdefault(pins, chr(ord('a') + len(pin_marks)))}]"
             lines.append(f"| {variant} | {change} | {len(row['seeds'])} | {_reached(row, budget, note='')} | "

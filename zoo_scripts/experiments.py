@@ -258,15 +258,28 @@ def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
 UNNAMED_RUNS = {"robokoop_unbounded_dt": "the first run: dt unbounded, features_dim=256"}
 
 
-def describe_variant(variant: str) -> str:
-    """A variant's own change as ``key=value`` pairs, for the report's tables."""
+def describe_variant(variant: str, profile: str = "cpu", task: str = "cartpole-swingup") -> str:
+    """A variant's own change as ``key=value`` pairs, for the report's tables. A variant run on the profile's current
+    default (no ``earlier_cpu_profile_pins``) leaves out what it sets to the profile's own value; one run under an
+    earlier default lists its spec whole, as that default's values of its keys are not on record."""
     if variant == "sac":
         return "SB3 SAC"
     if variant in UNNAMED_RUNS:
         return UNNAMED_RUNS[variant]
-    changes = [f"{key}={value!r}" for part in ("hyper", "policy", "features") for key, value in variant_spec(variant).get(part, {}).items()]
-    changes += [f"callback {key}={value!r}" for key, value in variant_spec(variant).get("callback", {}).items()]
+    spec = variant_spec(variant)
+    if not earlier_cpu_profile_pins(variant, profile):
+        entry = _load_entry(ROOT / "sb3_robokoop" / "hyperparams" / PROFILES[profile][0], task, profile)
+        policy = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
+        profile_values = {"hyper": entry, "policy": policy, "features": policy.get("features_extractor_kwargs", {})}
+        spec = {**spec, **{part: _changed(spec.get(part, {}), values) for part, values in profile_values.items()}}
+    changes = [f"{key}={value!r}" for part in ("hyper", "policy", "features") for key, value in spec.get(part, {}).items()]
+    changes += [f"callback {key}={value!r}" for key, value in spec.get("callback", {}).items()]
     return ", ".join(changes) or "(default)"
+
+
+def _changed(arguments: dict, profile_arguments: dict) -> dict:
+    """The ``arguments`` whose values differ from ``profile_arguments``."""
+    return {key: value for key, value in arguments.items() if value != profile_arguments.get(key)}
 
 
 def describe_pins(variant: str, profile: str = "cpu") -> str:
