@@ -377,8 +377,8 @@ def long_budget_section() -> str:
             *(v for v in data["results"] if v not in CURRENT_ARMS["long_budget"]
               and f"long_budget/{v}" not in data["same_run"].values())]  # not again under its own name
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
-             f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the other rows "
-             "named as in the ablation table. A seed marked * continues its arm's 100k run from that run's final checkpoint; the others "
+             f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the rest "
+             "named as in the ablation table. A seed marked * continues its arm's 100k run from its final checkpoint; the others "
              "trained from the start. "
              "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
              "| arm | seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- | --- |" + " --- |" * len(steps)]
