@@ -345,8 +345,9 @@ def targets_section(pixels: dict | None, ladder: dict | None, long_budget: dict 
     if long_budget:
         name, budget = LONG_BUDGET_BAR
         bar = long_budget["published"][name][0]
-        row = long_budget["results"].get("robokoop", {"seeds": [0], "curves": [None]})  # a run not started: "not run"
-        for seed, curve in zip(row["seeds"], row["curves"]):
+        row = long_budget["results"].get("robokoop")
+        runs = zip(row["seeds"], row["curves"]) if row else [(seed, None) for seed in long_budget["seeds_planned"]]  # not run
+        for seed, curve in runs:
             at = dict(zip(curve["env_steps"], curve["mean_return"])) if curve else {}
             if budget in at:
                 measured, status = f"{at[budget]:.1f}", "met" if at[budget] >= bar else "missed"
