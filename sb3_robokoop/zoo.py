@@ -121,6 +121,10 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
     buffer and training state restored into the zoo's environment, and training continues to
     the requested ``n_timesteps`` (counted from the run's start, not from the resume). Logs
     and the final model of the resumed part go to a new zoo log folder, as for any zoo run.
+
+    The callbacks of a resumed part count their steps from the run's start too, so the
+    evaluations, checkpoints and logs fall on the same steps as in a run never interrupted,
+    wherever the checkpoint it resumed from lies between two evaluations.
     """
     from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.utils import ALGOS
@@ -150,6 +154,8 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
         if model.num_timesteps == 0:
             return learn(self, model)
         kwargs = {"log_interval": self.log_interval} if self.log_interval > -1 else {}
+        for callback in self.callbacks:  # EvalCallback and the others act where n_calls is a multiple of their period
+            callback.n_calls = model.num_timesteps // self.n_envs
         try:
             model.learn(max(self.n_timesteps - model.num_timesteps, 0), callback=self.callbacks, reset_num_timesteps=False,
                         **kwargs)

@@ -548,7 +548,8 @@ def _finished_sample_efficiency_run(root, variant: str, seed: int) -> dict[str, 
 
 def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_checkpoint(tmp_path, monkeypatch):
     """``long-budget`` copies the 100k run's final checkpoint for the zoo to resume from, trains to 62 500 agent steps
-    with evaluations every 6250, and its curve is that run's evaluations followed by its own."""
+    with evaluations every 6250 and checkpoints every 1250 (10k environment steps), and its curve is that run's
+    evaluations followed by its own."""
     monkeypatch.setattr(experiments, "RUNS", tmp_path)
     commands = []
     monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
@@ -560,7 +561,7 @@ def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_chec
     [cmd] = commands
     option = {name: cmd[cmd.index(name) + 1] for name in ("-f", "-n", "--eval-freq", "--checkpoint-freq", "--seed")}
     long_run = tmp_path / "long_budget" / run_name / "seed0"
-    assert option == {"-f": str(long_run), "-n": "62500", "--eval-freq": "6250", "--checkpoint-freq": "6250", "--seed": "0"}
+    assert option == {"-f": str(long_run), "-n": "62500", "--eval-freq": "6250", "--checkpoint-freq": "1250", "--seed": "0"}
     for name, data in contents.items():
         assert (long_run / "checkpoints" / name).read_bytes() == data
     assert json.loads((long_run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 12_500

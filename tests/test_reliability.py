@@ -89,6 +89,20 @@ def test_kill_9_then_resume_reaches_the_total(tmp_path):
     _assert_same_run(model, straight)
 
 
+def test_resumed_run_checkpoints_on_the_multiples_of_save_freq_of_the_whole_run(tmp_path, monkeypatch):
+    """resume.py to 150 steps (checkpoints at 100 and at the end), then to 260: the resumed part checkpoints at 200 as
+    an uninterrupted run does, not 100 steps after its resume (250), and at its end."""
+    from zoo_scripts import resume
+
+    saved = []
+    save = AtomicCheckpointCallback.save_checkpoint
+    monkeypatch.setattr(AtomicCheckpointCallback, "save_checkpoint", lambda self: saved.append(self.num_timesteps) or save(self))
+    resume.main(_resume_cmd(tmp_path / "ckpt", 150)[2:])
+    assert saved == [100, 150]
+    resume.main(_resume_cmd(tmp_path / "ckpt", 260)[2:])
+    assert saved == [100, 150, 200, 260]
+
+
 def test_crash_while_saving_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
     model = small_model()
     callback = AtomicCheckpointCallback(10_000, str(tmp_path))

@@ -141,11 +141,14 @@ def test_zoo_models_load_in_a_fresh_process_with_identical_actions(trained, tmp_
 
 
 def test_checkpoint_dir_flag_starts_then_resumes_to_the_total(tmp_path):
+    """A run checkpointed at 120 and 150 steps, between its evaluations every 100, resumes from 150 and still evaluates
+    at 200, the step a run never interrupted evaluates at (counted from the resume it would be 250)."""
     (tmp_path / "tiny.yml").write_text(TINY_YAML)
 
     def train(n_timesteps):
         cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml",
-               "-n", str(n_timesteps), "--seed", "0", "--checkpoint-dir", "ckpt", "--checkpoint-freq", "120"]
+               "-n", str(n_timesteps), "--seed", "0", "--eval-freq", "100", "--eval-episodes", "1",
+               "--checkpoint-dir", "ckpt", "--checkpoint-freq", "120"]
         out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
         return out.stdout
@@ -159,6 +162,9 @@ def test_checkpoint_dir_flag_starts_then_resumes_to_the_total(tmp_path):
                           device="cpu")
     assert final.num_timesteps == 260
     assert json.loads((tmp_path / "ckpt" / "latest.json").read_text())["num_timesteps"] == 260
+    parts = [np.load(tmp_path / "logs" / "robokoop" / f"RoboKoop-cartpole-swingup-v0_{k}" / "evaluations.npz")["timesteps"]
+             for k in (1, 2)]
+    assert [part.tolist() for part in parts] == [[100], [200]]
 
 
 def test_eval_env_gets_the_yaml_env_kwargs(tmp_path):

@@ -13,10 +13,11 @@ Each writes JSON and PNG under benchmarks/ and ``report`` rebuilds BENCHMARKS.md
 Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (the zoo's log folders, with
 evaluations.npz); a finished run is reused, never retrained, so a command can be re-run
 after an interruption and only missing runs train; a run interrupted part-way resumes exactly
-from its last checkpoint (``<run>/checkpoints``, written at every evaluation). The ablation's ``init-constant-increasing``
-is RoboKoop's default configuration: the sample-efficiency ``robokoop`` run of the same seed
-stands for it. On a 2-core machine, two commands with ``--threads 1`` side by side (e.g.
-``--variants robokoop`` and ``--variants sac``) finish sooner than one after the other.
+from its last checkpoint (``<run>/checkpoints``, written at every evaluation and at least every
+10k environment steps). The ablation's ``init-constant-increasing`` is RoboKoop's default
+configuration: the sample-efficiency ``robokoop`` run of the same seed stands for it. On a
+2-core machine, two commands with ``--threads 1`` side by side (e.g. ``--variants robokoop``
+and ``--variants sac``) finish sooner than one after the other.
 
 Variants (all on the same frames, budget and evaluation): ``robokoop`` (spectral Koopman +
 LQR), ``dense`` (To-KPM-like dense Koopman, everything else equal), ``contrastive``
@@ -216,6 +217,9 @@ CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder
                 "init_ablation": list(INIT_VARIANTS), "long_budget": ["robokoop"]}
 #: ``long-budget``'s defaults: the default arm's seed 0 to 500k environment steps, evaluated every 50k.
 LONG_BUDGET_DEFAULTS = {"env_steps": 500_000, "eval_every": 50_000, "seeds": [0], "variants": ["robokoop"]}
+#: The most environment steps between two checkpoints of a run, however far apart its evaluations are: an
+#: interrupted run loses at most this much training.
+CHECKPOINT_EVERY_ENV_STEPS = 10_000
 #: The experiment whose final checkpoint of the same arm and seed a long-budget run starts from, where it is on disk.
 LONG_BUDGET_SOURCE = "sample_efficiency"
 #: The few ablations drawn beside the default in each experiment's second figure.
@@ -430,7 +434,8 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
     cmd = ["python", "zoo_scripts/train.py", "--algo", algo, "--env", env_id(task, profile), "-conf", _shown(config),
            "-n", str(agent_steps), "--seed", str(seed), "-f", _shown(log), "--eval-freq", str(eval_every_env_steps // repeat),
            "--eval-episodes", str(eval_episodes), "-tb", _shown(log / "tb"), "--num-threads", str(threads),
-           "--checkpoint-dir", _shown(log / "checkpoints"), "--checkpoint-freq", str(eval_every_env_steps // repeat)]
+           "--checkpoint-dir", _shown(log / "checkpoints"),
+           "--checkpoint-freq", str(min(eval_every_env_steps, CHECKPOINT_EVERY_ENV_STEPS) // repeat)]
     print("[train]", " ".join(cmd), flush=True)
     record_provenance(log, threads, _load_entry(config, task, profile).get("bf16", False))
     with open(log / "train.log", "a") as out:  # an interrupted run resumes exactly from its last checkpoint
