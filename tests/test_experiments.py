@@ -254,7 +254,21 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
     experiments.main(["robustness", "--variants", "robokoop", "sac", "--seeds", "0", "--episodes", "1"])  # no sac model
     assert calls == [] and json.loads((tmp_path / "robustness_cartpole-swingup.json").read_text()) == report  # reused
     experiments.main(["robustness", "--variants", "robokoop", "--seeds", "0", "--episodes", "2"])  # another protocol
-    assert len(calls) == sum(len(levels) for levels in experiments.PERTURBATIONS.values())
+    n_levels = sum(len(levels) for levels in experiments.PERTURBATIONS.values())
+    assert len(calls) == n_levels
+
+    # the long budget's final model, beside the 100k one; then the 100k model gone: its scores stay as measured
+    long_run = tmp_path / "runs" / "long_budget" / experiments.SAME_RUN["long_budget", "robokoop"][1] / "seed0"
+    (long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_2").mkdir(parents=True)
+    model.save(long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_2" / "RoboKoop-cartpole-swingup-v0.zip")
+    experiments.main(["robustness", "--models-from", "long-budget", "--variants", "robokoop", "--seeds", "0", "--episodes", "2"])
+    assert len(calls) == 2 * n_levels
+    (folder / "RoboKoop-cartpole-swingup-v0.zip").unlink()
+    experiments.main(["robustness", "--variants", "robokoop", "--seeds", "0", "--episodes", "2"])
+    assert len(calls) == 2 * n_levels
+    report = json.loads((tmp_path / "robustness_cartpole-swingup.json").read_text())
+    assert sorted(report["per_model"]) == ["robokoop (500k)/seed0", "robokoop/seed0"]
+    assert all(sorted(report["results"][kind]) == ["robokoop", "robokoop (500k)"] for kind in experiments.PERTURBATIONS)
 
 
 @pytest.mark.parametrize("pair", sorted(experiments.SAME_RUN.items()))

@@ -281,9 +281,10 @@ def robustness_section() -> str:
         alike = len(counts) == 1  # one seed count for every model: said once, above the tables
         lines = [f"## Robustness: {path.stem.split('_', 1)[1]} (`python zoo_scripts/experiments.py robustness`)", "",
                  f"Mean return over {data['episodes']} episodes per level of each perturbation, for the models named"
-                 + (f" ({_seeds(counts.pop())} each)" if alike else "") + "; "
-                 "models of an earlier default (256-real latent, LQR on the shared latent), at the "
-                 "camera-jerk levels of their time (cartpole's medium (8, 8), now (9, 9)).", ""]
+                 + (f" ({_seeds(counts.pop())} each)" if alike else "") + "."
+                 + (" The `-shared` arms are an earlier default (256-real latent, LQR on the shared latent); they and "
+                    "`sac` met the camera-jerk levels of their time (cartpole's medium (8, 8), now (9, 9))."
+                    if any(key.split("/")[0].endswith("-shared") for key in data.get("per_model", {})) else ""), ""]
         for kind, levels in data["levels"].items():
             lines += [f"| {kind.replace('_', ' ')} | " + " | ".join(map(str, levels)) + " |", "| --- |" + " --- |" * len(levels)]
             for variant, runs in data["results"][kind].items():
@@ -379,8 +380,7 @@ def long_budget_section() -> str:
               and f"long_budget/{v}" not in data["same_run"].values())]  # not again under its own name
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
              f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the rest "
-             "named as in the ablation table. A seed marked * continues its arm's 100k run from its final checkpoint; the others "
-             "trained from the start. "
+             "named as in the ablation table. A seed marked * continues its arm's 100k run from its final checkpoint. "
              "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
              "| arm | seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- | --- |" + " --- |" * len(steps)]
     for arm in arms:

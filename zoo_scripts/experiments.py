@@ -36,6 +36,9 @@ on disk, the long run starts from a copy of it (``continued_from.json`` says whi
 100k again: a run resumes exactly, so it is the same run trained on, and its curve starts with that run's
 evaluations. Without that checkpoint (a fresh clone) it trains from the start.
 
+``robustness`` evaluates the final models of the sample-efficiency runs (``--models-from long-budget``: of the
+long budget) under each perturbation level; a model no longer on disk keeps the scores it was measured at.
+
 Every table and plot carries the task's random-action return (uniform actions, the same
 number of evaluation episodes): the level at which nothing was learned.
 """
@@ -763,7 +766,13 @@ def perturbed_env(task: str, kind: str, level, size: int, seed: int):
     return VecFrameStack(make_vec_env(lambda: make_dmc(task, height=size, width=size), n_envs=1, seed=seed, wrapper_class=wrap), 3)
 
 
+def robustness_label(experiment: str, variant: str) -> str:
+    """How the robustness tables name a model: its arm, and the budget where it is not the 100k one."""
+    return variant if experiment == "sample_efficiency" else f"{variant} ({LONG_BUDGET_DEFAULTS['env_steps'] // 1000}k)"
+
+
 def cmd_robustness(args) -> None:
+    """Evaluate the final model of each variant and seed of ``--models-from`` at every level of every perturbation."""
     from stable_baselines3.common.evaluation import evaluate_policy
 
     out = BENCH / f"robustness_{args.env}.json"
@@ -771,12 +780,15 @@ def cmd_robustness(args) -> None:
     same_protocol = previous.get("episodes") == args.episodes and previous.get("levels") == json.loads(json.dumps(PERTURBATIONS))
     # Evaluation is deterministic (fixed env seeds, deterministic actions): a model evaluated before under the same
     # protocol keeps its scores, so adding one model does not re-evaluate the others.
+    # A model no longer on disk keeps the scores it was measured at; one trained again is measured again.
     per_model = {key: entry for key, entry in previous.get("per_model", {}).items()
-                 if same_protocol and (ROOT / entry["model"]).exists() and (ROOT / entry["model"]).stat().st_size == entry["bytes"]}
+                 if same_protocol and (not (ROOT / entry["model"]).exists()
+                                       or (ROOT / entry["model"]).stat().st_size == entry["bytes"])}
+    experiment = args.models_from.replace("-", "_")
     for variant in args.variants:
         for seed in args.seeds:
-            path = final_model("sample_efficiency", variant, seed)
-            key = f"{variant}/seed{seed}"
+            path = final_model(experiment, variant, seed)
+            key = f"{robustness_label(experiment, variant)}/seed{seed}"
             if path is None or (key in per_model and per_model[key]["model"] == _shown(path)):
                 continue
             model = load_trained(variant, path)
@@ -838,6 +850,8 @@ def main(argv=None) -> None:
         p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
         p.add_argument("--eval-episodes", type=int, default=10)
         p.add_argument("--episodes", type=int, default=10, help="robustness: episodes per perturbation level")
+        p.add_argument("--models-from", default="sample-efficiency", choices=["sample-efficiency", "long-budget"],
+                       help="robustness: the experiment whose final models are evaluated")
         p.add_argument("--threads", type=int, default=-1,
                        help="torch threads per training run (-1: torch's default). On a 2-core machine two runs at 1 thread "
                             "each finish sooner than the same two runs one after the other at 2 threads")
