@@ -29,15 +29,17 @@ standard deviation (ddof 0).
 #: Open questions, kept short and impersonal; the measurements behind them are in the sections below.
 OPEN_QUESTIONS = """## Open questions
 
-- The default's 744.0 over 5 seeds at 100k is 15 below DrQ's 759. Its curve mean leads contrastive-only's by
-  59.0 ± 30.6 (paired); without the SPR-form loss it trailed by 60.9 ± 61.6.
-- In bf16 the default reached 326.8, 308.7 and 772.3 at 100k (seeds 0-2) against 646.8-832.5 in fp32; why two
-  seeds stalled near 300 is not isolated, so the CPU profile trains in fp32.
-- With mu fixed at -0.2 the default's modes end on the unit circle (max |lambda| 0.993-0.997); the dense and
-  learnable-mu arms of an earlier default learned contracting ones.
-- Zen 1's 58.6-min `make train` predates the SPR-form loss (1.03x the step): up to 60.4 now.
+- The default's 744.0 at 100k is 15 below DrQ's 759; without the SPR-form loss its curve mean trailed
+  contrastive-only's by 60.9 ± 61.6 (paired).
+- Why two of the default's 3 bf16 seeds stalled near 300 at 100k (fp32: 646.8-832.5) is not isolated; the CPU
+  profile trains in fp32.
+- With mu fixed at -0.2 the default's modes end on the unit circle (max |lambda| 0.993-0.997); earlier dense and
+  learnable-mu arms learned contracting ones.
+- Zen 1's 58.6-min `make train` predates the SPR-form loss's 1.03x step: about 60.4 now.
 - The paper's 864 at "100k" sits beside 150 000 train steps (agent steps in CURL-style code: 1.2M env steps). As
-  env steps it is 120 above the default's 744.0; as agent steps it lies past 500k, where seed 0 reached 795.1 in bf16.
+  env steps it is 120 above the default's 744.0; as agent steps it lies past the long budget's 500k.
+- Past 150k the fp32 long run's evaluations fall while its training return rises
+  ([reading a run](docs/diagnostics.md#signs-of-trouble)).
 """
 
 
@@ -101,8 +103,7 @@ def _iqm(row: dict) -> str:
 
 #: Why runs on the two EPYC generations are pooled: the same float32 AVX2 arithmetic, checked on one run.
 SAME_ARITHMETIC = ("The EPYCs of family 23 (Zen 1) and 25 (Zen 3) compute alike: `strides-2211-n-step-3` seed 4, re-run "
-                   "at its commit on the second, gave the first's 10 training and 10 evaluation returns to the last digit "
-                   "over its first 10k env steps.")
+                   "at its commit on the second, matched the first's returns to the last digit over 10k env steps.")
 
 
 def provenance_section(experiments: dict[str, dict]) -> str:
@@ -379,8 +380,8 @@ def long_budget_section() -> str:
             *(v for v in data["results"] if v not in CURRENT_ARMS["long_budget"]
               and f"long_budget/{v}" not in data["same_run"].values())]  # not again under its own name
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
-             f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the rest "
-             "named as in the ablation table. A seed marked * continues its arm's 100k run from its final checkpoint. "
+             f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the others are "
+             "ablations. A seed marked * continues its arm's 100k run from its final checkpoint. "
              "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
              "| arm | seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- | --- |" + " --- |" * len(steps)]
     for arm in arms:
