@@ -38,7 +38,7 @@ OPEN_QUESTIONS = """## Open questions
 - Zen 1's 58.6-min `make train` predates the SPR-form loss's 1.03x step: about 60.4 now.
 - The paper's 864 at "100k" sits beside 150 000 train steps (agent steps in CURL-style code: 1.2M env steps). As
   env steps it is 120 above the default's 744.0; as agent steps it lies past the long budget's 500k.
-- Past 150k the fp32 long run's evaluations fall while its training return rises
+- Past 150k the fp32 long run's evaluations dip while its training return rises
   ([reading a run](docs/diagnostics.md#signs-of-trouble)).
 """
 
