@@ -112,6 +112,9 @@ class EigenspectrumCallback(BaseCallback):
 class AtomicCheckpointCallback(BaseCallback):
     """Checkpoint everything a run needs to continue exactly, every ``save_freq`` steps.
 
+    The steps are counted from the run's start (the model's ``num_timesteps``), so a fresh
+    callback on a resumed model checkpoints on the same steps as a run never interrupted.
+
     A checkpoint is the model zip (parameters, optimiser states, entropy coefficient, step
     counters), the replay buffer, and the training state of
     :func:`sb3_robokoop.training_state.capture_training_state` (random generators, the
@@ -138,7 +141,7 @@ class AtomicCheckpointCallback(BaseCallback):
         self._due = False
 
     def _on_step(self) -> bool:
-        if self.n_calls % self.save_freq == 0:
+        if (self.num_timesteps // self.model.n_envs) % self.save_freq == 0:
             self._due = True
         return True
 

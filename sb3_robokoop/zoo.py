@@ -154,7 +154,7 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
         if model.num_timesteps == 0:
             return learn(self, model)
         kwargs = {"log_interval": self.log_interval} if self.log_interval > -1 else {}
-        for callback in self.callbacks:  # EvalCallback and the others act where n_calls is a multiple of their period
+        for callback in self.callbacks:  # EvalCallback and the zoo's others act where n_calls is a multiple of their period
             callback.n_calls = model.num_timesteps // self.n_envs
         try:
             model.learn(max(self.n_timesteps - model.num_timesteps, 0), callback=self.callbacks, reset_num_timesteps=False,

@@ -43,9 +43,8 @@ def main(argv=None) -> None:
         model = RoboKoop(policy, env, seed=args.seed, **args.model_kwargs)
     remaining = args.total_timesteps - model.num_timesteps
     if remaining > 0:  # the callback also checkpoints at the end
-        checkpoints = AtomicCheckpointCallback(args.save_freq, args.checkpoint_dir)
-        checkpoints.n_calls = model.num_timesteps // env.num_envs  # on the multiples of save_freq of the whole run
-        model.learn(remaining, callback=checkpoints, reset_num_timesteps=False, progress_bar=args.progress)
+        model.learn(remaining, callback=AtomicCheckpointCallback(args.save_freq, args.checkpoint_dir),
+                    reset_num_timesteps=False, progress_bar=args.progress)
     print(f"Finished at {model.num_timesteps} steps")
 
 
