@@ -38,7 +38,7 @@ OPEN_QUESTIONS = """## Open questions
 - Zen 1's 58.6-min `make train` predates the SPR-form loss's 1.03x step: about 60.4 now.
 - The paper's 864 at "100k" sits beside 150 000 train steps (agent steps in CURL-style code: 1.2M env steps). As
   env steps it is 120 above the default's 744.0; as agent steps it lies past the long budget's 500k.
-- Past 150k the fp32 long run's evaluations dip while its training return rises
+- The fp32 long run dips past 150k while its training return rises
   ([reading a run](docs/diagnostics.md#signs-of-trouble)).
 """
 
@@ -102,8 +102,8 @@ def _iqm(row: dict) -> str:
 
 
 #: Why runs on the two EPYC generations are pooled: the same float32 AVX2 arithmetic, checked on one run.
-SAME_ARITHMETIC = ("The EPYCs of family 23 (Zen 1) and 25 (Zen 3) compute alike: `strides-2211-n-step-3` seed 4, re-run "
-                   "at its commit on the second, matched the first's returns to the last digit over 10k env steps.")
+SAME_ARITHMETIC = ("Zen 1 (family 23) and Zen 3 (family 25) EPYCs compute alike: `strides-2211-n-step-3` seed 4, re-run "
+                   "on Zen 3 at its commit, matched Zen 1 to the last digit over 10k env steps.")
 
 
 def provenance_section(experiments: dict[str, dict]) -> str:
@@ -205,7 +205,7 @@ def compute_section() -> str:
     compute = BENCH / "compute.md"
     if compute.exists():
         parts.append("## Compute (`python zoo_scripts/benchmark_compute.py`)\n\n"
-                     + "The ratios, taken side by side in one run, are what the targets read.\n\n"
+                     + "Ratios come from one run.\n\n"
                      + compute.read_text()
                      + "\n![prediction cost](benchmarks/prediction_cost.png)\n")
     precision = sorted((BENCH / "precision").glob("*.json"))
@@ -242,10 +242,10 @@ def probe_section() -> str:
     results = json.loads(path.read_text())
     names = list(results[0]["r2"][next(iter(results[0]["r2"]))])
     lines = ["## What the latents hold (`python zoo_scripts/probe_latent.py`)", "",
-             "Held-out R^2 of a ridge regression from each latent to cartpole's state, over the second half of "
-             f"{results[0]['episodes']} episodes driven by each model's own stochastic policy (the first half fits it). "
-             "The LQR acts linearly on y, so it cannot use what y does not hold linearly. The untrained z's scores are "
-             "in the JSON.", "",
+             "Held-out R^2 of a ridge regression from each latent to cartpole's state, scored on the second half of "
+             f"{results[0]['episodes']} episodes of each model's own stochastic policy (the first half fits it). "
+             "The LQR is linear in y: it cannot use what y holds only nonlinearly. Untrained z's scores are in the "
+             "JSON.", "",
              "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
     for result in results:
         for latent, scores in result["r2"].items():
@@ -283,8 +283,8 @@ def robustness_section() -> str:
         lines = [f"## Robustness: {path.stem.split('_', 1)[1]} (`python zoo_scripts/experiments.py robustness`)", "",
                  f"Mean return over {data['episodes']} episodes per level of each perturbation, for the models named"
                  + (f" ({_seeds(counts.pop())} each)" if alike else "") + "."
-                 + (" The `-shared` arms are an earlier default (256-real latent, LQR on the shared latent); they and "
-                    "`sac` met the camera-jerk levels of their time (cartpole's medium (8, 8), now (9, 9))."
+                 + (" The `-shared` arms (an earlier default: 256-real latent, LQR on the shared latent) and `sac` "
+                    "met cartpole's camera-jerk levels of their time (medium (8, 8), now (9, 9))."
                     if any(key.split("/")[0].endswith("-shared") for key in data.get("per_model", {})) else ""), ""]
         for kind, levels in data["levels"].items():
             lines += [f"| {kind.replace('_', ' ')} | " + " | ".join(map(str, levels)) + " |", "| --- |" + " --- |" * len(levels)]
@@ -380,8 +380,8 @@ def long_budget_section() -> str:
             *(v for v in data["results"] if v not in CURRENT_ARMS["long_budget"]
               and f"long_budget/{v}" not in data["same_run"].values())]  # not again under its own name
     lines = [f"## Long budget: {data['task']} to {budget // 1000}k (`python zoo_scripts/experiments.py long-budget`)", "",
-             f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default, the others are "
-             "ablations. A seed marked * continues its arm's 100k run from its final checkpoint. "
+             f"{data['eval_episodes']} episodes every {every // 1000}k env steps; `robokoop` is the default. "
+             "A seed marked * continues its arm's 100k run from its final checkpoint. "
              "At 500k: " + ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in references.items()) + ".", "",
              "| arm | seed | " + " | ".join(f"{step // 1000}k" for step in steps) + " |", "| --- | --- |" + " --- |" * len(steps)]
     for arm in arms:
@@ -406,9 +406,8 @@ def make_train_section() -> str:
     if not records:
         return ""
     lines = ["## `make train` (`python zoo_scripts/time_make_train.py`)", "",
-             "The latest timing of a fresh clone's `make train` on each CPU, alone on the machine: "
-             "the CPU profile on pixel cartpole-swingup, 100k env steps, "
-             "5 evaluation episodes every 10k (the seed is the zoo's random one).", "",
+             "A fresh clone's latest `make train` per CPU, alone on the machine: the CPU profile on pixel "
+             "cartpole-swingup to 100k env steps, 5 evaluation episodes every 10k, the zoo's random seed.", "",
              "| CPU | cores | native bf16 | commit | load | setup (s) | train (min) | evaluations every 10k | final | curve mean |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in records:
