@@ -290,13 +290,13 @@ def test_a_reused_run_has_the_same_configuration(tmp_path, pair):
 
 def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatch):
     monkeypatch.setattr(experiments, "RUNS", tmp_path)
-    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0) is None
+    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup") is None
     robokoop = tmp_path / "sample_efficiency" / "robokoop-shared" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     robokoop.mkdir(parents=True)
     np.savez(robokoop / "evaluations.npz", timesteps=np.array([1250]), results=np.full((1, 10), 7.0))
-    reused = experiments.evaluations("init_ablation", "init-constant-increasing", 0)
+    reused = experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup")
     assert reused["timesteps"].tolist() == [1250] and reused["results"].tolist() == [[7.0] * 10]
-    assert experiments.evaluations("init_ablation", "init-learnable-random", 0) is None
+    assert experiments.evaluations("init_ablation", "init-learnable-random", 0, "cartpole-swingup") is None
 
 
 def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch):
@@ -310,9 +310,43 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
     checkpoints = tmp_path / "sample_efficiency" / "sac" / "seed1" / "checkpoints"  # the run's checkpoints: not zoo folders
     checkpoints.mkdir()
     (checkpoints / "step_5000_state.pkl").write_bytes(b"")
-    joined = experiments.evaluations("sample_efficiency", "sac", 1)
+    joined = experiments.evaluations("sample_efficiency", "sac", 1, "cartpole-swingup")
     assert joined["timesteps"].tolist() == [1250, 2500, 3750, 5000, 6250]
     assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2
+
+
+def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monkeypatch):
+    """A finished cartpole run neither stands for nor blocks the same arm and seed on reacher-easy: that run trains
+    (100k env steps at action repeat 4: 25 000 agent steps) into its own folder, and its summary holds only its runs."""
+    import argparse
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
+    commands = []
+    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    cartpole = tmp_path / "runs" / "sample_efficiency" / "sac" / "seed0" / "sac" / "RoboKoop-cartpole-swingup-v0_1"
+    cartpole.mkdir(parents=True)
+    np.savez(cartpole / "evaluations.npz", timesteps=np.array([12_500]), results=np.full((1, 10), 150.0))
+    assert experiments.evaluations("sample_efficiency", "sac", 0, "reacher-easy") is None
+    experiments.train("sample_efficiency", "sac", "reacher-easy", 0, 100_000, "cpu", 10_000, 10)
+    [cmd] = commands
+    reacher = tmp_path / "runs" / "sample_efficiency_reacher-easy" / "sac" / "seed0"
+    assert (cmd[cmd.index("-f") + 1], cmd[cmd.index("-n") + 1], cmd[cmd.index("--env") + 1]) == (
+        str(reacher), "25000", "RoboKoop/reacher-easy-v0")
+    experiments.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, "cpu", 10_000, 10)
+    assert len(commands) == 1  # the cartpole run is finished: skipped
+    folder = reacher / "sac" / "RoboKoop-reacher-easy-v0_1"
+    folder.mkdir(parents=True)
+    np.savez(folder / "evaluations.npz", timesteps=np.array([2500, 25_000]), results=np.full((2, 10), 300.0))
+    args = argparse.Namespace(env="reacher-easy", profile="cpu", env_steps=100_000, eval_every=10_000, eval_episodes=10,
+                              seeds=[0])
+    experiments.summarise("sample_efficiency", ["sac"], args)
+    data = json.loads((tmp_path / "sample_efficiency_reacher-easy.json").read_text())
+    assert list(data["results"]) == ["sac"] and data["results"]["sac"]["curves"][0] == {
+        "env_steps": [10_000, 100_000], "mean_return": [300.0, 300.0]}
 
 
 def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(tmp_path, monkeypatch):
@@ -585,7 +619,7 @@ def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_chec
     own = long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     own.mkdir(parents=True)
     np.savez(own / "evaluations.npz", timesteps=np.array([18_750, 25_000]), results=np.full((2, 10), 900.0))
-    joined = experiments.evaluations("long_budget", "robokoop", 0)
+    joined = experiments.evaluations("long_budget", "robokoop", 0, "cartpole-swingup")
     assert joined["timesteps"].tolist() == [*range(1250, 12_501, 1250), 18_750, 25_000]
     assert joined["results"][:, 0].tolist() == [12.5 * k for k in range(1, 11)] + [900.0, 900.0]
     # a second call resumes from the run's own checkpoints: nothing is copied over them again
@@ -607,7 +641,7 @@ def test_the_long_budget_trains_from_the_start_without_the_100k_checkpoint(tmp_p
     experiments.train("long_budget", "robokoop", "cartpole-swingup", 1, 500_000, "cpu", 50_000, 10)
     long_run = tmp_path / "long_budget" / run_name / "seed1"
     assert len(commands) == 1 and not (long_run / "checkpoints").exists() and not (long_run / "continued_from.json").exists()
-    assert experiments.evaluations("long_budget", "robokoop", 1) is None
+    assert experiments.evaluations("long_budget", "robokoop", 1, "cartpole-swingup") is None
 
 
 def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figures(tmp_path, monkeypatch):

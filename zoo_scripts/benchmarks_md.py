@@ -78,8 +78,11 @@ def _run_provenance(experiment: str, variant: str, seeds: list[int]) -> tuple[st
 
 
 def _results(name: str) -> dict | None:
-    paths = sorted(BENCH.glob(f"{name}_*.json"))
-    return json.loads(paths[0].read_text()) if paths else None
+    """The benchmark task's result file of experiment ``name``, None before its first run."""
+    from zoo_scripts.experiments import BENCHMARK_TASK
+
+    path = BENCH / f"{name}_{BENCHMARK_TASK}.json"
+    return json.loads(path.read_text()) if path.exists() else None
 
 
 def _score(row: dict) -> str:

@@ -10,7 +10,8 @@
     python zoo_scripts/experiments.py report
 
 Each writes JSON and PNG under benchmarks/ and ``report`` rebuilds BENCHMARKS.md from them.
-Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (the zoo's log folders, with
+Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (another task than cartpole-swingup:
+benchmarks/runs/<experiment>_<task>/<variant>/seed<k>/; the zoo's log folders, with
 evaluations.npz); a finished run is reused, never retrained, so a command can be re-run
 after an interruption and only missing runs train; a run interrupted part-way resumes exactly
 from its last checkpoint (``<run>/checkpoints``, written at every evaluation and at least every
@@ -59,6 +60,8 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = ROOT / "benchmarks"
 RUNS = BENCH / "runs"
+#: The task whose runs the benchmark pages read; another task's runs lie under ``runs/<experiment>_<task>/``.
+BENCHMARK_TASK = "cartpole-swingup"
 ACTION_REPEAT = {"cartpole-swingup": 8, "reacher-easy": 4, "reacher-hard": 4, "walker-walk": 2, "ball_in_cup-catch": 4,
                  "cheetah-run": 4}
 #: The paper's table "Performance comparison at 100K and 500K steps" (environment steps).
@@ -352,57 +355,64 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
     return algo, path
 
 
-def run_dir(experiment: str, variant: str, seed: int) -> Path:
-    return RUNS / experiment / variant / f"seed{seed}"
+def experiment_runs(experiment: str, task: str) -> Path:
+    """The folder of an experiment's runs on ``task``: ``runs/<experiment>/`` for the benchmark task, else
+    ``runs/<experiment>_<task>/``, so that runs of two tasks never read as each other's."""
+    return RUNS / (experiment if task == BENCHMARK_TASK else f"{experiment}_{task}")
 
 
-def _zoo_folders(experiment: str, variant: str, seed: int) -> list[Path]:
+def run_dir(experiment: str, variant: str, seed: int, task: str) -> Path:
+    return experiment_runs(experiment, task) / variant / f"seed{seed}"
+
+
+def _zoo_folders(experiment: str, variant: str, seed: int, task: str) -> list[Path]:
     """The zoo log folders of one run (``<algo>/<env>_<k>``), in the order the zoo numbered them."""
-    folders = [p for p in run_dir(experiment, variant, seed).glob("*/*_*") if p.is_dir() and p.name.rsplit("_", 1)[1].isdigit()]
+    folders = [p for p in run_dir(experiment, variant, seed, task).glob("*/*_*")
+               if p.is_dir() and p.name.rsplit("_", 1)[1].isdigit()]
     return sorted(folders, key=lambda p: int(p.name.rsplit("_", 1)[1]))
 
 
-def evaluations(experiment: str, variant: str, seed: int) -> dict[str, np.ndarray] | None:
+def evaluations(experiment: str, variant: str, seed: int, task: str) -> dict[str, np.ndarray] | None:
     """The run's evaluations ``{"timesteps": (E,), "results": (E, episodes)}``, or None before the first.
 
     A run resumed from its checkpoints (see ``train``) has one zoo folder per part; their
     evaluations are joined, a later part's evaluation replacing an earlier one at the same step.
     """
     by_step: dict[int, np.ndarray] = {}
-    source = continued_from(experiment, variant, seed)
+    source = continued_from(experiment, variant, seed, task)
     if source is not None:  # the run this one continues, up to the checkpoint it started from
-        earlier = evaluations(source["experiment"], source["variant"], source["seed"])
+        earlier = evaluations(source["experiment"], source["variant"], source["seed"], task)
         if earlier is not None:
             by_step.update({int(t): r for t, r in zip(earlier["timesteps"], earlier["results"]) if t <= source["agent_steps"]})
-    for folder in _zoo_folders(experiment, variant, seed):
+    for folder in _zoo_folders(experiment, variant, seed, task):
         if (folder / "evaluations.npz").exists():
             data = np.load(folder / "evaluations.npz")
             by_step.update({int(t): r for t, r in zip(data["timesteps"], data["results"])})
     if not by_step:
-        return evaluations(*SAME_RUN[experiment, variant], seed) if (experiment, variant) in SAME_RUN else None
+        return evaluations(*SAME_RUN[experiment, variant], seed, task) if (experiment, variant) in SAME_RUN else None
     steps = sorted(by_step)
     return {"timesteps": np.array(steps), "results": np.stack([by_step[t] for t in steps])}
 
 
-def continued_from(experiment: str, variant: str, seed: int) -> dict | None:
+def continued_from(experiment: str, variant: str, seed: int, task: str) -> dict | None:
     """The run this one started from (``experiment``, ``variant``, ``seed`` and its ``agent_steps``), or None."""
-    path = run_dir(experiment, variant, seed) / "continued_from.json"
+    path = run_dir(experiment, variant, seed, task) / "continued_from.json"
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def start_from_source_checkpoint(experiment: str, variant: str, seed: int, agent_steps: int) -> bool:
+def start_from_source_checkpoint(experiment: str, variant: str, seed: int, task: str, agent_steps: int) -> bool:
     """Copy the final checkpoint of ``LONG_BUDGET_SOURCE``'s run of the same variant and seed into this run's checkpoint
     folder, for the zoo to resume from, if that run finished within ``agent_steps`` and this run has no checkpoint yet.
 
     Records the source in ``continued_from.json``; returns whether the run starts from it.
     """
-    log = run_dir(experiment, variant, seed)
-    source_log = run_dir(LONG_BUDGET_SOURCE, variant, seed)
+    log = run_dir(experiment, variant, seed, task)
+    source_log = run_dir(LONG_BUDGET_SOURCE, variant, seed, task)
     manifest_path = source_log / "checkpoints" / "latest.json"
     if (log / "checkpoints" / "latest.json").exists() or not manifest_path.exists():
         return False
     manifest = json.loads(manifest_path.read_text())
-    done = evaluations(LONG_BUDGET_SOURCE, variant, seed)
+    done = evaluations(LONG_BUDGET_SOURCE, variant, seed, task)
     if manifest["num_timesteps"] > agent_steps or done is None or done["timesteps"].max() < manifest["num_timesteps"]:
         return False
     (log / "checkpoints").mkdir(parents=True, exist_ok=True)
@@ -423,14 +433,14 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
         return train(*SAME_RUN[experiment, variant], task, seed, env_steps, profile, eval_every_env_steps, eval_episodes, threads)
     repeat = ACTION_REPEAT[task]
     agent_steps = env_steps // repeat
-    done = evaluations(experiment, variant, seed)
+    done = evaluations(experiment, variant, seed, task)
     if done is not None and done["timesteps"].max() >= agent_steps:
         print(f"[skip] {experiment}/{variant}/seed{seed}: finished")
         return
-    algo, config = variant_config(variant, task, profile, RUNS / experiment / "configs")
-    log = run_dir(experiment, variant, seed)
+    algo, config = variant_config(variant, task, profile, experiment_runs(experiment, task) / "configs")
+    log = run_dir(experiment, variant, seed, task)
     log.mkdir(parents=True, exist_ok=True)
-    if experiment == "long_budget" and start_from_source_checkpoint(experiment, variant, seed, agent_steps):
+    if experiment == "long_budget" and start_from_source_checkpoint(experiment, variant, seed, task, agent_steps):
         print(f"[continue] {experiment}/{variant}/seed{seed} from {LONG_BUDGET_SOURCE}'s final checkpoint", flush=True)
     # run from the repository root with relative paths, so the logs and configs the zoo writes name no machine's folders
     # (a run outside the repository, as in the tests, keeps its absolute paths)
@@ -511,12 +521,12 @@ DIAGNOSTICS = ("diagnostics/gain_norm", "diagnostics/b_norm", "koopman/dt", "dia
                "diagnostics/critic_latent_spread")
 
 
-def run_diagnostics(experiment: str, variant: str, seed: int) -> dict[str, float]:
+def run_diagnostics(experiment: str, variant: str, seed: int, task: str) -> dict[str, float]:
     """The run's diagnostics at the end of training, from its TensorBoard events (empty for SB3 SAC)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     values: dict[str, dict[int, float]] = {}
-    for events in sorted(run_dir(experiment, variant, seed).glob("tb/**/events.out.tfevents.*")):
+    for events in sorted(run_dir(experiment, variant, seed, task).glob("tb/**/events.out.tfevents.*")):
         accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
         accumulator.Reload()
         for tag in set(DIAGNOSTICS) & set(accumulator.Tags()["scalars"]):
@@ -570,11 +580,11 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
     for variant in variants:
         curves, finals, seeds_found, episode_stds = [], [], [], []
         for seed in seeds:
-            data = evaluations(experiment, variant, seed)
+            data = evaluations(experiment, variant, seed, task)
             if data is None:
                 continue
             curve = {"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()}
-            source = continued_from(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed)
+            source = continued_from(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed, task)
             if source is not None:  # its points up to there are the run it continues
                 curve["continues_from_env_steps"] = source["agent_steps"] * repeat
             curves.append(curve)
@@ -583,7 +593,7 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
             seeds_found.append(seed)
         if seeds_found:
             if experiment == "ladder":
-                diagnostics = [run_diagnostics(experiment, variant, seed) for seed in seeds_found]
+                diagnostics = [run_diagnostics(experiment, variant, seed, task) for seed in seeds_found]
                 tags = sorted(set.intersection(*(set(d) for d in diagnostics)))
                 extra = {"diagnostics": {tag: float(np.mean([d[tag] for d in diagnostics])) for tag in tags}}
             else:
@@ -623,12 +633,13 @@ def cmd_sample_efficiency(args, experiment="sample_efficiency", planned=None) ->
 
 
 def summarise(experiment: str, variants: list[str], args) -> None:
-    """Publish every run found under benchmarks/runs/<experiment>/ (the current arms and the planned variants first, then
+    """Publish every run found under ``experiment_runs(experiment, args.env)`` (the current arms and the planned variants first, then
     any others in the order this module defines them), over every seed found there besides ``args.seeds``: a run of
     one variant and seed republishes them all."""
-    found = sorted(p.name for p in (RUNS / experiment).glob("*") if p.is_dir() and p.name != "configs")
+    runs = experiment_runs(experiment, args.env)
+    found = sorted(p.name for p in runs.glob("*") if p.is_dir() and p.name != "configs")
     listed = list(dict.fromkeys([*CURRENT_ARMS.get(experiment, []), *variants]))
-    seeds = sorted({*args.seeds, *(int(p.name[4:]) for p in (RUNS / experiment).glob("*/seed*") if p.name[4:].isdigit())})
+    seeds = sorted({*args.seeds, *(int(p.name[4:]) for p in runs.glob("*/seed*") if p.name[4:].isdigit())})
     order = {variant: rank for rank, variant in enumerate([*COMPARED, *LADDER_VARIANTS, *INIT_VARIANTS])}  # as defined
     others = sorted((v for v in found if v not in listed), key=lambda v: (order.get(v, len(order)), v))
     results = collect(experiment, listed + others, seeds, args.env)
@@ -671,19 +682,19 @@ def cmd_init_ablation(args) -> None:
 def cmd_summary(args) -> None:
     summarise("sample_efficiency", args.variants, args)
     summarise("init_ablation", list(INIT_VARIANTS), args)
-    if (RUNS / "long_budget").exists():
+    if experiment_runs("long_budget", args.env).exists():
         summarise("long_budget", CURRENT_ARMS["long_budget"], argparse.Namespace(**{**vars(args), **LONG_BUDGET_DEFAULTS}))
-    if (RUNS / "ladder").exists():
+    if experiment_runs("ladder", args.env).exists():
         summarise("ladder", ["sac", *LADDER_VARIANTS], argparse.Namespace(**{**vars(args), "profile": "state"}))
 
 
-def final_model(experiment: str, variant: str, seed: int) -> Path | None:
+def final_model(experiment: str, variant: str, seed: int, task: str) -> Path | None:
     """The model the run's last part saved when it finished (the zoo names it after its log folder's env); without
     one, that of the run standing for the arm (``SAME_RUN``), as ``evaluations`` does."""
-    finals = [folder / f"{folder.name.rsplit('_', 1)[0]}.zip" for folder in _zoo_folders(experiment, variant, seed)]
+    finals = [folder / f"{folder.name.rsplit('_', 1)[0]}.zip" for folder in _zoo_folders(experiment, variant, seed, task)]
     finals = [p for p in finals if p.exists()]
     if not finals and (experiment, variant) in SAME_RUN:
-        return final_model(*SAME_RUN[experiment, variant], seed)
+        return final_model(*SAME_RUN[experiment, variant], seed, task)
     return finals[-1] if finals else None
 
 
@@ -717,7 +728,7 @@ def cmd_eigenspectrum(args) -> None:
     learned = []  # (label, eigenvalues, model file) of every finished model
     for variant in ("robokoop", "dense", "robokoop-shared", "dense-shared"):
         for seed in args.seeds:
-            path = final_model("sample_efficiency", variant, seed)
+            path = final_model("sample_efficiency", variant, seed, BENCHMARK_TASK)
             if path is None:
                 continue
             values = RoboKoop.load(path, device="cpu").policy.actor.dynamics.discrete_eigenvalues()
@@ -787,7 +798,7 @@ def cmd_robustness(args) -> None:
     experiment = args.models_from.replace("-", "_")
     for variant in args.variants:
         for seed in args.seeds:
-            path = final_model(experiment, variant, seed)
+            path = final_model(experiment, variant, seed, args.env)
             key = f"{robustness_label(experiment, variant)}/seed{seed}"
             if path is None or (key in per_model and per_model[key]["model"] == _shown(path)):
                 continue
