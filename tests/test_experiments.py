@@ -347,6 +347,14 @@ def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monke
     data = json.loads((tmp_path / "sample_efficiency_reacher-easy.json").read_text())
     assert list(data["results"]) == ["sac"] and data["results"]["sac"]["curves"][0] == {
         "env_steps": [10_000, 100_000], "mean_return": [300.0, 300.0]}
+    # BENCHMARKS.md shows it under the other tasks, beside the paper's table and DrQ's figure for reacher-easy
+    from zoo_scripts import benchmarks_md
+
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    (tmp_path / "sample_efficiency_cartpole-swingup.json").write_text("{}")  # the benchmark task: its own section
+    rows = [line for line in benchmarks_md.other_tasks_section().splitlines() if line.startswith("| reacher")]
+    assert rows == ["| reacher-easy | sac | 1 | 100k | 300.0 (1 seed) | 300.0 | RoboKoop (paper) 679 ± 300, "
+                    "CURL (paper) 460 ± 65, To-KPM (paper) 238 ± 352, DrQ (its paper) 601 ± 213 |"]
 
 
 def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(tmp_path, monkeypatch):

@@ -420,6 +420,29 @@ def make_train_section() -> str:
     return "\n".join(lines) + "\n"
 
 
+def other_tasks_section() -> str:
+    """The current arms on the tasks beyond the benchmark task (``sample-efficiency --env <task>``), one row per task
+    and arm, beside the paper's and the peers' figures at the same budget."""
+    from zoo_scripts.experiments import BENCHMARK_TASK, CURRENT_ARMS
+
+    tasks = sorted(path for path in BENCH.glob("sample_efficiency_*.json") if path.stem != f"sample_efficiency_{BENCHMARK_TASK}")
+    rows = []
+    for path in tasks:
+        data = json.loads(path.read_text())
+        published = ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in {**data["paper"], **data["published"]}.items())
+        for arm in (a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]):
+            row = data["results"][arm]
+            rows.append(f"| {data['task']} | {arm} | {len(row['seeds'])} | {_reached(row, data['env_steps'], ' (running)')} | "
+                        f"{_score(row)} | {row['curve_mean']:.1f} | {published} |")
+            published = ""  # once per task
+    if not rows:
+        return ""
+    return "\n".join(["## Other tasks (`python zoo_scripts/experiments.py sample-efficiency --env <task>`)", "",
+                      "The CPU profile's current arms, 100k environment steps; published figures at 100k.", "",
+                      "| task | arm | seeds | reached | return at the end | curve mean | published |",
+                      "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
+
+
 def write_benchmarks_md() -> None:
     from zoo_scripts.experiments import report_commands
 
@@ -429,8 +452,8 @@ def write_benchmarks_md() -> None:
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder, long_budget)]
     commands = report_commands()
     parts += [experiment_section(name, data, commands) for name, data in experiments.items()]
-    parts += [long_budget_section(), probe_section(), make_train_section(), compute_section(), eigenspectrum_section(),
-              robustness_section(), retargeting_section(), OPEN_QUESTIONS,
+    parts += [other_tasks_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
+              eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
               provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]
     (ROOT / "BENCHMARKS.md").write_text("\n".join(part for part in parts if part))
 

@@ -73,8 +73,11 @@ PAPER_100K = {
     "cheetah-run": {"RoboKoop (paper)": (305, 7.3), "CURL (paper)": (266, 27), "To-KPM (paper)": (14, 6)},
     "ball_in_cup-catch": {"RoboKoop (paper)": (940, 36), "CURL (paper)": (741, 102), "To-KPM (paper)": (841, 167)},
 }
-#: Published 100k-environment-step figures of the peers, from their own papers (84 px).
-PUBLISHED_100K = {"cartpole-swingup": {"DrQ (its paper)": (759, 92), "CURL (its paper)": (582, 146)}}
+#: Published 100k-environment-step figures of the peers, from their own papers (84 px); DrQ's also stand in the
+#: paper's table.
+PUBLISHED_100K = {"cartpole-swingup": {"DrQ (its paper)": (759, 92), "CURL (its paper)": (582, 146)},
+                  "reacher-easy": {"DrQ (its paper)": (601, 213)}, "walker-walk": {"DrQ (its paper)": (612, 164)},
+                  "cheetah-run": {"DrQ (its paper)": (344, 67)}, "ball_in_cup-catch": {"DrQ (its paper)": (913, 53)}}
 #: The same table's 500k column.
 PAPER_500K = {"cartpole-swingup": {"RoboKoop (paper)": (874, 1.7)}}
 #: Published 500k-environment-step figures of the peers, from their own papers (84 px).
