@@ -364,7 +364,9 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     monkeypatch.setattr(experiments, "BENCH", tmp_path)
     monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
     monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
-    for experiment, variant, value in [("sample_efficiency", "robokoop-shared", 7.0), ("init_ablation", "init-learnable-random", 3.0)]:
+    default_run = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]
+    for experiment, variant, value in [("sample_efficiency", "robokoop-shared", 7.0), ("init_ablation", "init-learnable-random", 3.0),
+                                       ("sample_efficiency", default_run, 5.0)]:
         folder = tmp_path / "runs" / experiment / variant / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
         folder.mkdir(parents=True)
         np.savez(folder / "evaluations.npz", timesteps=np.array([1250, 2500]), results=np.full((2, 10), value))
@@ -386,6 +388,10 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     assert "| RoboKoop (paper) | (published) | | 864 ± 4.2 | | | |" in report
     assert "| DrQ (its paper) | (published) | | 759 ± 92 | | | |" in report
     assert f"| random actions | | | {random['mean']:.1f} ± {random['std']:.1f} | | | |" in report
+    # the run standing for the robokoop arm is its row, not again an ablation under its own name
+    assert "| **robokoop** | 1 | 20k (stopped or running) | 5.0 (1 seed) | 5.0 | 5.0 | 5 |" in report
+    ablation_rows = [line.split(" | ")[0] for line in report.splitlines() if line.startswith("| ")]
+    assert "| robokoop-shared" in ablation_rows and f"| {default_run}" not in ablation_rows
 
 
 def test_the_provenance_table_names_a_torch_version_every_run_shares_once(tmp_path, monkeypatch):

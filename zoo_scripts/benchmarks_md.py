@@ -105,8 +105,8 @@ def _iqm(row: dict) -> str:
 
 
 #: Why runs on the two EPYC generations are pooled: the same float32 AVX2 arithmetic, checked on one run.
-SAME_ARITHMETIC = ("Zen 1 (family 23) and Zen 3 (family 25) EPYCs compute alike: `strides-2211-n-step-3` seed 4, re-run "
-                   "on Zen 3 at its commit, matched Zen 1 to the last digit over 10k env steps.")
+SAME_ARITHMETIC = ("Zen 1 (family 23) and Zen 3 (family 25) EPYCs compute alike: `strides-2211-n-step-3` seed 4, run "
+                   "on both at one commit, matched to the last digit over 10k env steps.")
 
 
 def provenance_section(experiments: dict[str, dict]) -> str:
@@ -162,7 +162,8 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
 
     budget = data["env_steps"]
     current = [v for v in CURRENT_ARMS[name] if v in data["results"]]
-    others = [v for v in data["results"] if v not in current]
+    standing_for = {other.split("/")[1] for other in data["same_run"].values() if other.split("/")[0] == name}
+    others = [v for v in data["results"] if v not in current and v not in standing_for]  # not again under its own name
     lines = [f"## {name.replace('_', ' ').capitalize()}: {data['task']}", "", f"`{commands[name]}`, profile `{data['profile']}`, "
              f"budget {budget // 1000}k environment steps.", "",
              "| arm | seeds | reached | return at the end | IQM [95% CI] | curve mean | per seed |",
@@ -214,7 +215,7 @@ def compute_section() -> str:
     precision = sorted((BENCH / "precision").glob("*.json"))
     if precision:
         lines = ["## Precision and memory layout per CPU (`python zoo_scripts/benchmark_compute.py --precision`)", "",
-                 "The CPU profile's gradient step of its time, median seconds, the four settings interleaved: compare within a row.",
+                 "The CPU profile's gradient step of its time, median seconds, settings interleaved: compare within a row.",
                  "", "| CPU | native bf16 | threads | torch | load | " + " | ".join(_PRECISION_SETTINGS) + " |",
                  "| --- | --- | --- | --- | --- |" + " --- |" * len(_PRECISION_SETTINGS)]
         for path in precision:
@@ -251,10 +252,12 @@ def probe_section() -> str:
              "JSON.", "",
              "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
     for result in results:
+        label = result["label"]  # named on its first row only
         for latent, scores in result["r2"].items():
             if latent.endswith("at initialisation"):  # the untrained baseline stays in the JSON
                 continue
-            lines.append(f"| {result['label']} | {latent} | " + " | ".join(f"{scores[n]:.2f}" for n in names) + " |")
+            lines.append(f"| {label} | {latent} | " + " | ".join(f"{scores[n]:.2f}" for n in names) + " |")
+            label = ""
     return "\n".join(lines) + "\n"
 
 
@@ -438,7 +441,6 @@ def other_tasks_section() -> str:
     if not rows:
         return ""
     return "\n".join(["## Other tasks (`python zoo_scripts/experiments.py sample-efficiency --env <task>`)", "",
-                      "The CPU profile's current arms, 100k environment steps; published figures at 100k.", "",
                       "| task | arm | seeds | reached | return at the end | curve mean | published |",
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
 
