@@ -290,13 +290,13 @@ def test_a_reused_run_has_the_same_configuration(tmp_path, pair):
 
 def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatch):
     monkeypatch.setattr(experiments, "RUNS", tmp_path)
-    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup") is None
+    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup", "cpu") is None
     robokoop = tmp_path / "sample_efficiency" / "robokoop-shared" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     robokoop.mkdir(parents=True)
     np.savez(robokoop / "evaluations.npz", timesteps=np.array([1250]), results=np.full((1, 10), 7.0))
-    reused = experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup")
+    reused = experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup", "cpu")
     assert reused["timesteps"].tolist() == [1250] and reused["results"].tolist() == [[7.0] * 10]
-    assert experiments.evaluations("init_ablation", "init-learnable-random", 0, "cartpole-swingup") is None
+    assert experiments.evaluations("init_ablation", "init-learnable-random", 0, "cartpole-swingup", "cpu") is None
 
 
 def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch):
@@ -310,7 +310,7 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
     checkpoints = tmp_path / "sample_efficiency" / "sac" / "seed1" / "checkpoints"  # the run's checkpoints: not zoo folders
     checkpoints.mkdir()
     (checkpoints / "step_5000_state.pkl").write_bytes(b"")
-    joined = experiments.evaluations("sample_efficiency", "sac", 1, "cartpole-swingup")
+    joined = experiments.evaluations("sample_efficiency", "sac", 1, "cartpole-swingup", "cpu")
     assert joined["timesteps"].tolist() == [1250, 2500, 3750, 5000, 6250]
     assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2
 
@@ -330,7 +330,7 @@ def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monke
     cartpole = tmp_path / "runs" / "sample_efficiency" / "sac" / "seed0" / "sac" / "RoboKoop-cartpole-swingup-v0_1"
     cartpole.mkdir(parents=True)
     np.savez(cartpole / "evaluations.npz", timesteps=np.array([12_500]), results=np.full((1, 10), 150.0))
-    assert experiments.evaluations("sample_efficiency", "sac", 0, "reacher-easy") is None
+    assert experiments.evaluations("sample_efficiency", "sac", 0, "reacher-easy", "cpu") is None
     experiments.train("sample_efficiency", "sac", "reacher-easy", 0, 100_000, "cpu", 10_000, 10)
     [cmd] = commands
     reacher = tmp_path / "runs" / "sample_efficiency_reacher-easy" / "sac" / "seed0"
@@ -355,6 +355,40 @@ def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monke
     rows = [line for line in benchmarks_md.other_tasks_section().splitlines() if line.startswith("| reacher")]
     assert rows == ["| reacher-easy | sac | 1 | 100k | 300.0 (1 seed) | 300.0 | RoboKoop (paper) 679 ± 300, "
                     "CURL (paper) 460 ± 65, To-KPM (paper) 238 ± 352, DrQ (its paper) 601 ± 213 |"]
+
+
+def test_runs_of_the_paper_profile_lie_apart_from_the_cpu_profiles(tmp_path, monkeypatch):
+    """``--profile paper`` neither skips nor overwrites the CPU profile's finished runs and results: it trains into
+    runs/<experiment>_paper/ and publishes <experiment>_<task>_paper.json beside the CPU profile's file."""
+    import argparse
+
+    from zoo_scripts import benchmarks_md
+
+    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
+    commands = []
+    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    for profile, value in (("cpu", 150.0), ("paper", 400.0)):
+        folder = experiments.run_dir("sample_efficiency", "sac", 0, "cartpole-swingup", profile) / "sac" / "RoboKoop-cartpole-swingup-v0_1"
+        if profile == "paper":
+            experiments.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, profile, 10_000, 10)
+            [cmd] = commands
+            assert cmd[cmd.index("-f") + 1] == str(tmp_path / "runs" / "sample_efficiency_paper" / "sac" / "seed0")
+            assert cmd[cmd.index("-conf") + 1].endswith("sac_cartpole-swingup_paper.yml")
+        folder.mkdir(parents=True)
+        np.savez(folder / "evaluations.npz", timesteps=np.array([12_500]), results=np.full((1, 10), value))
+        args = argparse.Namespace(env="cartpole-swingup", profile=profile, env_steps=100_000, eval_every=10_000,
+                                  eval_episodes=10, seeds=[0])
+        experiments.summarise("sample_efficiency", ["sac"], args)
+    for name, value in (("sample_efficiency_cartpole-swingup", 150.0), ("sample_efficiency_cartpole-swingup_paper", 400.0)):
+        data = json.loads((tmp_path / f"{name}.json").read_text())
+        assert data["results"]["sac"]["final_mean"] == value and data["profile"] == ("cpu" if value == 150.0 else "paper")
+    rows = [line for line in benchmarks_md.other_tasks_section().splitlines() if line.startswith("| cartpole")]
+    assert [row.split(" | ")[:5] for row in rows] == [["| cartpole-swingup (paper profile)", "sac", "1", "100k", "400.0 (1 seed)"]]
 
 
 def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(tmp_path, monkeypatch):
@@ -633,7 +667,7 @@ def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_chec
     own = long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     own.mkdir(parents=True)
     np.savez(own / "evaluations.npz", timesteps=np.array([18_750, 25_000]), results=np.full((2, 10), 900.0))
-    joined = experiments.evaluations("long_budget", "robokoop", 0, "cartpole-swingup")
+    joined = experiments.evaluations("long_budget", "robokoop", 0, "cartpole-swingup", "cpu")
     assert joined["timesteps"].tolist() == [*range(1250, 12_501, 1250), 18_750, 25_000]
     assert joined["results"][:, 0].tolist() == [12.5 * k for k in range(1, 11)] + [900.0, 900.0]
     # a second call resumes from the run's own checkpoints: nothing is copied over them again
@@ -655,7 +689,7 @@ def test_the_long_budget_trains_from_the_start_without_the_100k_checkpoint(tmp_p
     experiments.train("long_budget", "robokoop", "cartpole-swingup", 1, 500_000, "cpu", 50_000, 10)
     long_run = tmp_path / "long_budget" / run_name / "seed1"
     assert len(commands) == 1 and not (long_run / "checkpoints").exists() and not (long_run / "continued_from.json").exists()
-    assert experiments.evaluations("long_budget", "robokoop", 1, "cartpole-swingup") is None
+    assert experiments.evaluations("long_budget", "robokoop", 1, "cartpole-swingup", "cpu") is None
 
 
 def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figures(tmp_path, monkeypatch):

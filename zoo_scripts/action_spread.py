@@ -41,9 +41,9 @@ def main(argv=None) -> None:
     parser.add_argument("--steps", type=int, default=125, help="agent steps of the episode (cartpole: 125 = one episode)")
     args = parser.parse_args(argv)
     for variant in args.variants:
-        path = experiments.final_model("sample_efficiency", variant, args.seed, args.env)
+        path = experiments.final_model("sample_efficiency", variant, args.seed, args.env, "cpu")
         if path is None:
-            print(f"{variant:12s} no finished model under {experiments.run_dir('sample_efficiency', variant, args.seed, args.env)}")
+            print(f"{variant:12s} no finished model under {experiments.run_dir('sample_efficiency', variant, args.seed, args.env, 'cpu')}")
             continue
         model = experiments.load_trained(variant, path)
         actions = action_spread(model, args.env, args.steps, seed=5)

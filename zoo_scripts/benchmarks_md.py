@@ -424,8 +424,8 @@ def make_train_section() -> str:
 
 
 def other_tasks_section() -> str:
-    """The current arms on the tasks beyond the benchmark task (``sample-efficiency --env <task>``), one row per task
-    and arm, beside the paper's and the peers' figures at the same budget."""
+    """The current arms on the tasks beyond the benchmark task (``sample-efficiency --env <task>``) and on profiles other
+    than the CPU one, one row per task and arm, beside the paper's and the peers' figures at the same budget."""
     from zoo_scripts.experiments import BENCHMARK_TASK, CURRENT_ARMS
 
     tasks = sorted(path for path in BENCH.glob("sample_efficiency_*.json") if path.stem != f"sample_efficiency_{BENCHMARK_TASK}")
@@ -435,7 +435,8 @@ def other_tasks_section() -> str:
         published = ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in {**data["paper"], **data["published"]}.items())
         for arm in (a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]):
             row = data["results"][arm]
-            rows.append(f"| {data['task']} | {arm} | {len(row['seeds'])} | {_reached(row, data['env_steps'], ' (running)')} | "
+            task = data["task"] if data["profile"] == "cpu" else f"{data['task']} ({data['profile']} profile)"
+            rows.append(f"| {task} | {arm} | {len(row['seeds'])} | {_reached(row, data['env_steps'], ' (running)')} | "
                         f"{_score(row)} | {row['curve_mean']:.1f} | {published} |")
             published = ""  # once per task
     if not rows:

@@ -10,8 +10,8 @@
     python zoo_scripts/experiments.py report
 
 Each writes JSON and PNG under benchmarks/ and ``report`` rebuilds BENCHMARKS.md from them.
-Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (another task than cartpole-swingup:
-benchmarks/runs/<experiment>_<task>/<variant>/seed<k>/; the zoo's log folders, with
+Runs go to benchmarks/runs/<experiment>/<variant>/seed<k>/ (another task than cartpole-swingup or the paper
+profile: <experiment>_<task>/ or <experiment>_paper/ in place of <experiment>/; the zoo's log folders, with
 evaluations.npz); a finished run is reused, never retrained, so a command can be re-run
 after an interruption and only missing runs train; a run interrupted part-way resumes exactly
 from its last checkpoint (``<run>/checkpoints``, written at every evaluation and at least every
@@ -62,6 +62,9 @@ BENCH = ROOT / "benchmarks"
 RUNS = BENCH / "runs"
 #: The task whose runs the benchmark pages read; another task's runs lie under ``runs/<experiment>_<task>/``.
 BENCHMARK_TASK = "cartpole-swingup"
+#: The profiles the experiments run on unless told otherwise (pixels: ``cpu``; the state ladder: ``state``); another
+#: profile's runs and results carry its name.
+DEFAULT_PROFILES = ("cpu", "state")
 ACTION_REPEAT = {"cartpole-swingup": 8, "reacher-easy": 4, "reacher-hard": 4, "walker-walk": 2, "ball_in_cup-catch": 4,
                  "cheetah-run": 4}
 #: The paper's table "Performance comparison at 100K and 500K steps" (environment steps).
@@ -358,64 +361,71 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
     return algo, path
 
 
-def experiment_runs(experiment: str, task: str) -> Path:
-    """The folder of an experiment's runs on ``task``: ``runs/<experiment>/`` for the benchmark task, else
-    ``runs/<experiment>_<task>/``, so that runs of two tasks never read as each other's."""
-    return RUNS / (experiment if task == BENCHMARK_TASK else f"{experiment}_{task}")
+def experiment_runs(experiment: str, task: str, profile: str) -> Path:
+    """The folder of an experiment's runs on ``task`` and ``profile``: ``runs/<experiment>/`` for the benchmark task on
+    a default profile, else with the task and the profile appended (``runs/<experiment>_<task>/``,
+    ``runs/<experiment>_paper/``), so that runs of two tasks or profiles never read as each other's."""
+    return RUNS / (experiment + profile_suffix(task, profile, BENCHMARK_TASK))
 
 
-def run_dir(experiment: str, variant: str, seed: int, task: str) -> Path:
-    return experiment_runs(experiment, task) / variant / f"seed{seed}"
+def profile_suffix(task: str, profile: str, default_task: str) -> str:
+    """What the names of an experiment's runs and results add for ``task`` (unless it is ``default_task``) and for a
+    profile other than the defaults."""
+    return ("" if task == default_task else f"_{task}") + ("" if profile in DEFAULT_PROFILES else f"_{profile}")
 
 
-def _zoo_folders(experiment: str, variant: str, seed: int, task: str) -> list[Path]:
+def run_dir(experiment: str, variant: str, seed: int, task: str, profile: str) -> Path:
+    return experiment_runs(experiment, task, profile) / variant / f"seed{seed}"
+
+
+def _zoo_folders(experiment: str, variant: str, seed: int, task: str, profile: str) -> list[Path]:
     """The zoo log folders of one run (``<algo>/<env>_<k>``), in the order the zoo numbered them."""
-    folders = [p for p in run_dir(experiment, variant, seed, task).glob("*/*_*")
+    folders = [p for p in run_dir(experiment, variant, seed, task, profile).glob("*/*_*")
                if p.is_dir() and p.name.rsplit("_", 1)[1].isdigit()]
     return sorted(folders, key=lambda p: int(p.name.rsplit("_", 1)[1]))
 
 
-def evaluations(experiment: str, variant: str, seed: int, task: str) -> dict[str, np.ndarray] | None:
+def evaluations(experiment: str, variant: str, seed: int, task: str, profile: str) -> dict[str, np.ndarray] | None:
     """The run's evaluations ``{"timesteps": (E,), "results": (E, episodes)}``, or None before the first.
 
     A run resumed from its checkpoints (see ``train``) has one zoo folder per part; their
     evaluations are joined, a later part's evaluation replacing an earlier one at the same step.
     """
     by_step: dict[int, np.ndarray] = {}
-    source = continued_from(experiment, variant, seed, task)
+    source = continued_from(experiment, variant, seed, task, profile)
     if source is not None:  # the run this one continues, up to the checkpoint it started from
-        earlier = evaluations(source["experiment"], source["variant"], source["seed"], task)
+        earlier = evaluations(source["experiment"], source["variant"], source["seed"], task, profile)
         if earlier is not None:
             by_step.update({int(t): r for t, r in zip(earlier["timesteps"], earlier["results"]) if t <= source["agent_steps"]})
-    for folder in _zoo_folders(experiment, variant, seed, task):
+    for folder in _zoo_folders(experiment, variant, seed, task, profile):
         if (folder / "evaluations.npz").exists():
             data = np.load(folder / "evaluations.npz")
             by_step.update({int(t): r for t, r in zip(data["timesteps"], data["results"])})
     if not by_step:
-        return evaluations(*SAME_RUN[experiment, variant], seed, task) if (experiment, variant) in SAME_RUN else None
+        return evaluations(*SAME_RUN[experiment, variant], seed, task, profile) if (experiment, variant) in SAME_RUN else None
     steps = sorted(by_step)
     return {"timesteps": np.array(steps), "results": np.stack([by_step[t] for t in steps])}
 
 
-def continued_from(experiment: str, variant: str, seed: int, task: str) -> dict | None:
+def continued_from(experiment: str, variant: str, seed: int, task: str, profile: str) -> dict | None:
     """The run this one started from (``experiment``, ``variant``, ``seed`` and its ``agent_steps``), or None."""
-    path = run_dir(experiment, variant, seed, task) / "continued_from.json"
+    path = run_dir(experiment, variant, seed, task, profile) / "continued_from.json"
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def start_from_source_checkpoint(experiment: str, variant: str, seed: int, task: str, agent_steps: int) -> bool:
+def start_from_source_checkpoint(experiment: str, variant: str, seed: int, task: str, profile: str, agent_steps: int) -> bool:
     """Copy the final checkpoint of ``LONG_BUDGET_SOURCE``'s run of the same variant and seed into this run's checkpoint
     folder, for the zoo to resume from, if that run finished within ``agent_steps`` and this run has no checkpoint yet.
 
     Records the source in ``continued_from.json``; returns whether the run starts from it.
     """
-    log = run_dir(experiment, variant, seed, task)
-    source_log = run_dir(LONG_BUDGET_SOURCE, variant, seed, task)
+    log = run_dir(experiment, variant, seed, task, profile)
+    source_log = run_dir(LONG_BUDGET_SOURCE, variant, seed, task, profile)
     manifest_path = source_log / "checkpoints" / "latest.json"
     if (log / "checkpoints" / "latest.json").exists() or not manifest_path.exists():
         return False
     manifest = json.loads(manifest_path.read_text())
-    done = evaluations(LONG_BUDGET_SOURCE, variant, seed, task)
+    done = evaluations(LONG_BUDGET_SOURCE, variant, seed, task, profile)
     if manifest["num_timesteps"] > agent_steps or done is None or done["timesteps"].max() < manifest["num_timesteps"]:
         return False
     (log / "checkpoints").mkdir(parents=True, exist_ok=True)
@@ -436,14 +446,14 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
         return train(*SAME_RUN[experiment, variant], task, seed, env_steps, profile, eval_every_env_steps, eval_episodes, threads)
     repeat = ACTION_REPEAT[task]
     agent_steps = env_steps // repeat
-    done = evaluations(experiment, variant, seed, task)
+    done = evaluations(experiment, variant, seed, task, profile)
     if done is not None and done["timesteps"].max() >= agent_steps:
         print(f"[skip] {experiment}/{variant}/seed{seed}: finished")
         return
-    algo, config = variant_config(variant, task, profile, experiment_runs(experiment, task) / "configs")
-    log = run_dir(experiment, variant, seed, task)
+    algo, config = variant_config(variant, task, profile, experiment_runs(experiment, task, profile) / "configs")
+    log = run_dir(experiment, variant, seed, task, profile)
     log.mkdir(parents=True, exist_ok=True)
-    if experiment == "long_budget" and start_from_source_checkpoint(experiment, variant, seed, task, agent_steps):
+    if experiment == "long_budget" and start_from_source_checkpoint(experiment, variant, seed, task, profile, agent_steps):
         print(f"[continue] {experiment}/{variant}/seed{seed} from {LONG_BUDGET_SOURCE}'s final checkpoint", flush=True)
     # run from the repository root with relative paths, so the logs and configs the zoo writes name no machine's folders
     # (a run outside the repository, as in the tests, keeps its absolute paths)
@@ -524,12 +534,12 @@ DIAGNOSTICS = ("diagnostics/gain_norm", "diagnostics/b_norm", "koopman/dt", "dia
                "diagnostics/critic_latent_spread")
 
 
-def run_diagnostics(experiment: str, variant: str, seed: int, task: str) -> dict[str, float]:
+def run_diagnostics(experiment: str, variant: str, seed: int, task: str, profile: str) -> dict[str, float]:
     """The run's diagnostics at the end of training, from its TensorBoard events (empty for SB3 SAC)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     values: dict[str, dict[int, float]] = {}
-    for events in sorted(run_dir(experiment, variant, seed, task).glob("tb/**/events.out.tfevents.*")):
+    for events in sorted(run_dir(experiment, variant, seed, task, profile).glob("tb/**/events.out.tfevents.*")):
         accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
         accumulator.Reload()
         for tag in set(DIAGNOSTICS) & set(accumulator.Tags()["scalars"]):
@@ -577,17 +587,17 @@ def paired_curve_mean_difference(first: dict, second: dict, budget: int) -> tupl
     return seeds, float(differences.mean()), error
 
 
-def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -> dict:
+def collect(experiment: str, variants: list[str], seeds: list[int], task: str, profile: str) -> dict:
     """Learning curves and final scores of every finished (or partial) run."""
     repeat, out = ACTION_REPEAT[task], {}
     for variant in variants:
         curves, finals, seeds_found, episode_stds = [], [], [], []
         for seed in seeds:
-            data = evaluations(experiment, variant, seed, task)
+            data = evaluations(experiment, variant, seed, task, profile)
             if data is None:
                 continue
             curve = {"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()}
-            source = continued_from(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed, task)
+            source = continued_from(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed, task, profile)
             if source is not None:  # its points up to there are the run it continues
                 curve["continues_from_env_steps"] = source["agent_steps"] * repeat
             curves.append(curve)
@@ -596,7 +606,7 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str) -
             seeds_found.append(seed)
         if seeds_found:
             if experiment == "ladder":
-                diagnostics = [run_diagnostics(experiment, variant, seed, task) for seed in seeds_found]
+                diagnostics = [run_diagnostics(experiment, variant, seed, task, profile) for seed in seeds_found]
                 tags = sorted(set.intersection(*(set(d) for d in diagnostics)))
                 extra = {"diagnostics": {tag: float(np.mean([d[tag] for d in diagnostics])) for tag in tags}}
             else:
@@ -639,13 +649,13 @@ def summarise(experiment: str, variants: list[str], args) -> None:
     """Publish every run found under ``experiment_runs(experiment, args.env)`` (the current arms and the planned variants first, then
     any others in the order this module defines them), over every seed found there besides ``args.seeds``: a run of
     one variant and seed republishes them all."""
-    runs = experiment_runs(experiment, args.env)
+    runs = experiment_runs(experiment, args.env, args.profile)
     found = sorted(p.name for p in runs.glob("*") if p.is_dir() and p.name != "configs")
     listed = list(dict.fromkeys([*CURRENT_ARMS.get(experiment, []), *variants]))
     seeds = sorted({*args.seeds, *(int(p.name[4:]) for p in runs.glob("*/seed*") if p.name[4:].isdigit())})
     order = {variant: rank for rank, variant in enumerate([*COMPARED, *LADDER_VARIANTS, *INIT_VARIANTS])}  # as defined
     others = sorted((v for v in found if v not in listed), key=lambda v: (order.get(v, len(order)), v))
-    results = collect(experiment, listed + others, seeds, args.env)
+    results = collect(experiment, listed + others, seeds, args.env, args.profile)
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
@@ -653,18 +663,19 @@ def summarise(experiment: str, variants: list[str], args) -> None:
               "same_run": {variant: "/".join(SAME_RUN[experiment, variant]) for variant in results
                            if (experiment, variant) in SAME_RUN},
               "random_return": random_action_return(args.env, args.eval_episodes)}
-    (BENCH / f"{experiment}_{args.env}.json").write_text(json.dumps(report, indent=1))
+    name = profile_suffix(args.env, args.profile, default_task="")  # <task>, or <task>_<profile>
+    (BENCH / f"{experiment}{name}.json").write_text(json.dumps(report, indent=1))
     if results:
         reference = {name: mean for name, (mean, _) in {**report["paper"], **report["published"]}.items()}
         reference["random actions"] = report["random_return"]["mean"]
-        title = f"{args.env}: {experiment.replace('_', ' ')}"
+        title = f"{args.env}{name.removeprefix('_' + args.env).replace('_', ', ')}: {experiment.replace('_', ' ')}"
         current = {v: results[v] for v in CURRENT_ARMS[experiment] if v in results}
         if current:
-            plot_curves(current, reference, BENCH / f"{experiment}_{args.env}.png", f"{title}, current arms")
+            plot_curves(current, reference, BENCH / f"{experiment}{name}.png", f"{title}, current arms")
         ablations = {v: results[v] for v in ABLATION_FIGURES.get(experiment, []) if v in results}
         if len(ablations) > 1:
             plot_curves(ablations, {"random actions": reference["random actions"]},
-                        BENCH / f"{experiment}_ablations_{args.env}.png", f"{title}, ablations")
+                        BENCH / f"{experiment}_ablations{name}.png", f"{title}, ablations")
 
 
 def cmd_long_budget(args) -> None:
@@ -685,19 +696,19 @@ def cmd_init_ablation(args) -> None:
 def cmd_summary(args) -> None:
     summarise("sample_efficiency", args.variants, args)
     summarise("init_ablation", list(INIT_VARIANTS), args)
-    if experiment_runs("long_budget", args.env).exists():
+    if experiment_runs("long_budget", args.env, args.profile).exists():
         summarise("long_budget", CURRENT_ARMS["long_budget"], argparse.Namespace(**{**vars(args), **LONG_BUDGET_DEFAULTS}))
-    if experiment_runs("ladder", args.env).exists():
+    if experiment_runs("ladder", args.env, "state").exists():
         summarise("ladder", ["sac", *LADDER_VARIANTS], argparse.Namespace(**{**vars(args), "profile": "state"}))
 
 
-def final_model(experiment: str, variant: str, seed: int, task: str) -> Path | None:
+def final_model(experiment: str, variant: str, seed: int, task: str, profile: str) -> Path | None:
     """The model the run's last part saved when it finished (the zoo names it after its log folder's env); without
     one, that of the run standing for the arm (``SAME_RUN``), as ``evaluations`` does."""
-    finals = [folder / f"{folder.name.rsplit('_', 1)[0]}.zip" for folder in _zoo_folders(experiment, variant, seed, task)]
+    finals = [folder / f"{folder.name.rsplit('_', 1)[0]}.zip" for folder in _zoo_folders(experiment, variant, seed, task, profile)]
     finals = [p for p in finals if p.exists()]
     if not finals and (experiment, variant) in SAME_RUN:
-        return final_model(*SAME_RUN[experiment, variant], seed, task)
+        return final_model(*SAME_RUN[experiment, variant], seed, task, profile)
     return finals[-1] if finals else None
 
 
@@ -731,7 +742,7 @@ def cmd_eigenspectrum(args) -> None:
     learned = []  # (label, eigenvalues, model file) of every finished model
     for variant in ("robokoop", "dense", "robokoop-shared", "dense-shared"):
         for seed in args.seeds:
-            path = final_model("sample_efficiency", variant, seed, BENCHMARK_TASK)
+            path = final_model("sample_efficiency", variant, seed, BENCHMARK_TASK, "cpu")
             if path is None:
                 continue
             values = RoboKoop.load(path, device="cpu").policy.actor.dynamics.discrete_eigenvalues()
@@ -780,9 +791,12 @@ def perturbed_env(task: str, kind: str, level, size: int, seed: int):
     return VecFrameStack(make_vec_env(lambda: make_dmc(task, height=size, width=size), n_envs=1, seed=seed, wrapper_class=wrap), 3)
 
 
-def robustness_label(experiment: str, variant: str) -> str:
-    """How the robustness tables name a model: its arm, and the budget where it is not the 100k one."""
-    return variant if experiment == "sample_efficiency" else f"{variant} ({LONG_BUDGET_DEFAULTS['env_steps'] // 1000}k)"
+def robustness_label(experiment: str, variant: str, profile: str) -> str:
+    """How the robustness tables name a model: its arm, the budget where it is not the 100k one, and the profile where
+    it is not a default one."""
+    notes = ([] if experiment == "sample_efficiency" else [f"{LONG_BUDGET_DEFAULTS['env_steps'] // 1000}k"]) + (
+        [] if profile in DEFAULT_PROFILES else [f"{profile} profile"])
+    return f"{variant} ({', '.join(notes)})" if notes else variant
 
 
 def cmd_robustness(args) -> None:
@@ -801,8 +815,8 @@ def cmd_robustness(args) -> None:
     experiment = args.models_from.replace("-", "_")
     for variant in args.variants:
         for seed in args.seeds:
-            path = final_model(experiment, variant, seed, args.env)
-            key = f"{robustness_label(experiment, variant)}/seed{seed}"
+            path = final_model(experiment, variant, seed, args.env, args.profile)
+            key = f"{robustness_label(experiment, variant, args.profile)}/seed{seed}"
             if path is None or (key in per_model and per_model[key]["model"] == _shown(path)):
                 continue
             model = load_trained(variant, path)
