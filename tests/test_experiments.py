@@ -315,18 +315,28 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
     assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2
 
 
-def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monkeypatch):
-    """A finished cartpole run neither stands for nor blocks the same arm and seed on reacher-easy: that run trains
-    (100k env steps at action repeat 4: 25 000 agent steps) into its own folder, and its summary holds only its runs."""
-    import argparse
+def _experiments_without_training(tmp_path, monkeypatch) -> list[list[str]]:
+    """experiments.py on ``tmp_path`` with the zoo's training replaced by recording its command line (returned, and
+    filled as ``train`` calls it), and the random-action return and the plots stubbed."""
+    from zoo_scripts import benchmarks_md
 
     monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
     monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
     monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
     monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
     commands = []
     monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
     monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    return commands
+
+
+def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monkeypatch):
+    """A finished cartpole run neither stands for nor blocks the same arm and seed on reacher-easy: that run trains
+    (100k env steps at action repeat 4: 25 000 agent steps) into its own folder, and its summary holds only its runs."""
+    import argparse
+
+    commands = _experiments_without_training(tmp_path, monkeypatch)
     cartpole = tmp_path / "runs" / "sample_efficiency" / "sac" / "seed0" / "sac" / "RoboKoop-cartpole-swingup-v0_1"
     cartpole.mkdir(parents=True)
     np.savez(cartpole / "evaluations.npz", timesteps=np.array([12_500]), results=np.full((1, 10), 150.0))
@@ -350,7 +360,6 @@ def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monke
     # BENCHMARKS.md shows it under the other tasks, beside the paper's table and DrQ's figure for reacher-easy
     from zoo_scripts import benchmarks_md
 
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
     (tmp_path / "sample_efficiency_cartpole-swingup.json").write_text("{}")  # the benchmark task: its own section
     rows = [line for line in benchmarks_md.other_tasks_section().splitlines() if line.startswith("| reacher")]
     assert rows == ["| reacher-easy | sac | 1 | 100k | 300.0 (1 seed) | 300.0 | RoboKoop (paper) 679 ± 300, "
@@ -364,14 +373,7 @@ def test_runs_of_the_paper_profile_lie_apart_from_the_cpu_profiles(tmp_path, mon
 
     from zoo_scripts import benchmarks_md
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
-    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
-    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
-    commands = []
-    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
-    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    commands = _experiments_without_training(tmp_path, monkeypatch)
     for profile, value in (("cpu", 150.0), ("paper", 400.0)):
         folder = experiments.run_dir("sample_efficiency", "sac", 0, "cartpole-swingup", profile) / "sac" / "RoboKoop-cartpole-swingup-v0_1"
         if profile == "paper":
