@@ -162,8 +162,8 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
 
     budget = data["env_steps"]
     current = [v for v in CURRENT_ARMS[name] if v in data["results"]]
-    standing_for = {other.split("/")[1] for other in data["same_run"].values() if other.split("/")[0] == name}
-    others = [v for v in data["results"] if v not in current and v not in standing_for]  # not again under its own name
+    others = [v for v in data["results"] if v not in current
+              and f"{name}/{v}" not in data["same_run"].values()]  # not again under its own name
     lines = [f"## {name.replace('_', ' ').capitalize()}: {data['task']}", "", f"`{commands[name]}`, profile `{data['profile']}`, "
              f"budget {budget // 1000}k environment steps.", "",
              "| arm | seeds | reached | return at the end | IQM [95% CI] | curve mean | per seed |",
@@ -426,16 +426,16 @@ def make_train_section() -> str:
 def other_tasks_section() -> str:
     """The current arms on the tasks beyond the benchmark task (``sample-efficiency --env <task>``) and on profiles other
     than the CPU one, one row per task and arm, beside the paper's and the peers' figures at the same budget."""
-    from zoo_scripts.experiments import BENCHMARK_TASK, CURRENT_ARMS
+    from zoo_scripts.experiments import BENCHMARK_TASK, CURRENT_ARMS, DEFAULT_PROFILES
 
     tasks = sorted(path for path in BENCH.glob("sample_efficiency_*.json") if path.stem != f"sample_efficiency_{BENCHMARK_TASK}")
     rows = []
     for path in tasks:
         data = json.loads(path.read_text())
         published = ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in {**data["paper"], **data["published"]}.items())
+        task = data["task"] if data["profile"] in DEFAULT_PROFILES else f"{data['task']} ({data['profile']} profile)"
         for arm in (a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]):
             row = data["results"][arm]
-            task = data["task"] if data["profile"] == "cpu" else f"{data['task']} ({data['profile']} profile)"
             rows.append(f"| {task} | {arm} | {len(row['seeds'])} | {_reached(row, data['env_steps'], ' (running)')} | "
                         f"{_score(row)} | {row['curve_mean']:.1f} | {published} |")
             published = ""  # once per task

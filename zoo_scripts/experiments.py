@@ -365,13 +365,12 @@ def experiment_runs(experiment: str, task: str, profile: str) -> Path:
     """The folder of an experiment's runs on ``task`` and ``profile``: ``runs/<experiment>/`` for the benchmark task on
     a default profile, else with the task and the profile appended (``runs/<experiment>_<task>/``,
     ``runs/<experiment>_paper/``), so that runs of two tasks or profiles never read as each other's."""
-    return RUNS / (experiment + profile_suffix(task, profile, BENCHMARK_TASK))
+    return RUNS / (experiment + ("" if task == BENCHMARK_TASK else f"_{task}") + profile_suffix(profile))
 
 
-def profile_suffix(task: str, profile: str, default_task: str) -> str:
-    """What the names of an experiment's runs and results add for ``task`` (unless it is ``default_task``) and for a
-    profile other than the defaults."""
-    return ("" if task == default_task else f"_{task}") + ("" if profile in DEFAULT_PROFILES else f"_{profile}")
+def profile_suffix(profile: str) -> str:
+    """What the names of an experiment's runs and results add for a profile other than the defaults."""
+    return "" if profile in DEFAULT_PROFILES else f"_{profile}"
 
 
 def run_dir(experiment: str, variant: str, seed: int, task: str, profile: str) -> Path:
@@ -646,9 +645,9 @@ def cmd_sample_efficiency(args, experiment="sample_efficiency", planned=None) ->
 
 
 def summarise(experiment: str, variants: list[str], args) -> None:
-    """Publish every run found under ``experiment_runs(experiment, args.env)`` (the current arms and the planned variants first, then
-    any others in the order this module defines them), over every seed found there besides ``args.seeds``: a run of
-    one variant and seed republishes them all."""
+    """Publish every run found under ``experiment_runs(experiment, args.env, args.profile)`` (the current arms and the
+    planned variants first, then any others in the order this module defines them), over every seed found there besides
+    ``args.seeds``: a run of one variant and seed republishes them all."""
     runs = experiment_runs(experiment, args.env, args.profile)
     found = sorted(p.name for p in runs.glob("*") if p.is_dir() and p.name != "configs")
     listed = list(dict.fromkeys([*CURRENT_ARMS.get(experiment, []), *variants]))
@@ -663,12 +662,13 @@ def summarise(experiment: str, variants: list[str], args) -> None:
               "same_run": {variant: "/".join(SAME_RUN[experiment, variant]) for variant in results
                            if (experiment, variant) in SAME_RUN},
               "random_return": random_action_return(args.env, args.eval_episodes)}
-    name = profile_suffix(args.env, args.profile, default_task="")  # <task>, or <task>_<profile>
+    name = f"_{args.env}{profile_suffix(args.profile)}"
     (BENCH / f"{experiment}{name}.json").write_text(json.dumps(report, indent=1))
     if results:
         reference = {name: mean for name, (mean, _) in {**report["paper"], **report["published"]}.items()}
         reference["random actions"] = report["random_return"]["mean"]
-        title = f"{args.env}{name.removeprefix('_' + args.env).replace('_', ', ')}: {experiment.replace('_', ' ')}"
+        profile_note = "" if args.profile in DEFAULT_PROFILES else f", {args.profile} profile"
+        title = f"{args.env}{profile_note}: {experiment.replace('_', ' ')}"
         current = {v: results[v] for v in CURRENT_ARMS[experiment] if v in results}
         if current:
             plot_curves(current, reference, BENCH / f"{experiment}{name}.png", f"{title}, current arms")
