@@ -8,6 +8,8 @@
     python zoo_scripts/benchmark_compute.py --strides [--repeats 9]      # only 9.
     python zoo_scripts/benchmark_compute.py --render [--repeats 15]      # only 10.
     python zoo_scripts/benchmark_compute.py --relu [--repeats 15]        # only 11.
+    python zoo_scripts/benchmark_compute.py --parts [--threads 1]        # only 12.
+    python zoo_scripts/benchmark_compute.py --routes [--threads 1]       # only 13.
 
 1. one full RoboKoop gradient step against a CURL-style contrastive-only SAC step with the
    same encoder, image size and batch, and against SB3 SAC "CnnPolicy", at the paper's
@@ -32,13 +34,19 @@
    cheaper encoder pays for;
 10. a pixel observation drawn by dm-control's ``physics.render`` (a new camera and scene per call) against
    ``DMCPixels``' one camera for every frame, at the CPU profile's 72 px and the paper's 100 px, interleaved;
-11. the CPU profile's gradient step with the encoders' ReLUs in place (the default) against out of place, interleaved.
+11. the CPU profile's gradient step with the encoders' ReLUs in place (the default) against out of place, interleaved;
+12. the CPU profile's agent step as a budget: the seconds and FLOPs of each part of the gradient step, the action
+   selection, the env step and evaluation, against this machine's fp32 matmul and convolution rates at the step's
+   shapes (``step_budget_report``);
+13. routes to a cheaper step, each beside today's form: fused conv+ReLU passes, ``torch.compile``, a batched VJP for
+   the per-loss encoder gradients, a foreach EMA (``step_budget_report.step_routes``).
 
 Writes benchmarks/compute.json, benchmarks/compute.md and benchmarks/prediction_cost.png;
 ``--precision`` writes benchmarks/precision/<cpu>.json, one file per CPU it has run on;
 ``--step-parts`` writes benchmarks/step_parts.json; ``--allocator`` benchmarks/allocator.json; ``--cadence``
 benchmarks/step_cadence.json; ``--strides`` benchmarks/conv_strides.json; ``--render`` benchmarks/render.json;
-``--relu`` benchmarks/relu_inplace.json.
+``--relu`` benchmarks/relu_inplace.json; ``--parts`` benchmarks/step_budget_<threads>t.json and ``.md``; ``--routes``
+benchmarks/step_routes_<threads>t.json.
 No number is asserted anywhere: this script prints what it measures.
 """
 
@@ -74,6 +82,9 @@ from sb3_robokoop.koopman import DenseKoopman, SpectralKoopman
 from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
 from sb3_robokoop.robokoop.robokoop import soft_update
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import step_budget_report
+
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
 #: The CPU profile's step as it trains: float32, channels_last convolutions (``--precision`` times bf16 beside it).
 CPU_PROFILE = "CPU profile (72->64 px, batch 64, fp32)"
@@ -98,13 +109,20 @@ def median_time(fn, repeats: int, warmup: int = 2) -> float:
     return float(np.median(times))
 
 
+def training_env(seed: int = 0):
+    """Pixel cartpole as the CPU profile trains on it (72 px, 1024 px shadow map, 3 stacked frames)."""
+    return VecFrameStack(make_vec_env("RoboKoop/cartpole-swingup-v0", n_envs=1, seed=seed,
+                                      env_kwargs=dict(height=72, width=72, shadow_size=1024)), 3)
+
+
 def pixel_env(size: int, seed: int = 0):
     return VecFrameStack(make_vec_env("RoboKoop/cartpole-swingup-v0", n_envs=1, seed=seed,
                                       env_kwargs=dict(height=size, width=size, fast_render=True)), 3)
 
 
-def robokoop_model(cfg: dict, controller: str = "lqr") -> RoboKoop:
-    model = RoboKoop("CnnPolicy", pixel_env(cfg["size"]), batch_size=cfg["batch"], learning_starts=cfg["batch"] + 10,
+def robokoop_model(cfg: dict, controller: str = "lqr", env=None) -> RoboKoop:
+    env = pixel_env(cfg["size"]) if env is None else env
+    model = RoboKoop("CnnPolicy", env, batch_size=cfg["batch"], learning_starts=cfg["batch"] + 10,
                      buffer_size=2000, bf16=cfg["bf16"], prediction_batch_fraction=cfg["fraction"], device="cpu", seed=0,
                      n_step=cfg.get("n_step", 1),
                      target_augmentations=cfg.get("augmentations", 1), critic_augmentations=cfg.get("augmentations", 1),
@@ -630,6 +648,9 @@ def main() -> None:
                         help="only the SPR-form loss, a hidden layer in the actor's head and the MLP actor against the default")
     parser.add_argument("--render", action="store_true", help="only dm-control's physics.render against the env's one camera")
     parser.add_argument("--relu", action="store_true", help="only the step with the encoders' ReLUs in place against out of place")
+    parser.add_argument("--parts", action="store_true", help="only the budget of the CPU profile's agent step, part by part")
+    parser.add_argument("--routes", action="store_true", help="only the routes to a cheaper step beside today's form")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads of --parts (default: torch's)")
     parser.add_argument("--allocator-child", choices=["default", "retained"], help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=15, help="gradient steps per round of --allocator")
     args = parser.parse_args()
@@ -637,6 +658,23 @@ def main() -> None:
         allocator_child(args.allocator_child, args.steps)
         return
     repeats = 3 if args.quick else args.repeats
+    if args.parts or args.routes:
+        retain_freed_memory()  # as training does (zoo_scripts/train.py)
+        threads = args.threads or th.get_num_threads()
+    if args.routes:
+        th.set_num_threads(threads)
+        result = step_budget_report.step_routes(robokoop_model(CONFIGS[CPU_PROFILE], env=training_env()), repeats, threads)
+        (OUT / f"step_routes_{threads}t.json").write_text(json.dumps(result, indent=1))
+        print(json.dumps(result, indent=1))
+        return
+    if args.parts:
+        result = step_budget_report.step_budget(lambda: robokoop_model(CONFIGS[CPU_PROFILE], env=training_env()),
+                                                lambda: training_env(seed=1), repeats, threads)
+        (OUT / f"step_budget_{threads}t.json").write_text(json.dumps(result, indent=1))
+        table = step_budget_report.markdown(result)
+        (OUT / f"step_budget_{threads}t.md").write_text(table)
+        print(table)
+        return
     single = {"allocator": (lambda: bench_allocator(repeats, args.steps), "allocator.json"),
               "cadence": (lambda: bench_cadence(repeats), "step_cadence.json"),
               "strides": (lambda: bench_strides(repeats), "conv_strides.json"),

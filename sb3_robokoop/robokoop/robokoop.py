@@ -54,6 +54,7 @@ from sb3_robokoop.callbacks import AuxiliaryLossCallback
 from sb3_robokoop.precision import check_bf16_setting, resolve_bf16
 from sb3_robokoop.returns import NStepReturns, n_step_returns
 from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
+from sb3_robokoop.step_budget import part
 from sb3_robokoop.validation import check_int
 
 #: ``goal_source`` of a goal given by ``RoboKoop.set_goal``.
@@ -446,7 +447,8 @@ class RoboKoop(SAC):
         # frames are repeated as a view (copied only for M > 1), the crop copies them once anyway
         current = observations[:, 0]
         repeated = current.expand(self.critic_augmentations, *current.shape).reshape(-1, *current.shape[1:])
-        query_input = self.policy.augment(repeated, dtype)
+        with part("cropping"):
+            query_input = self.policy.augment(repeated, dtype)
         one_step = bootstrap_index is None or bool((bootstrap_index == 1).all())
         if one_step:
             bootstrap, later = observations[:, 1], observations[:n_pred, 2:]
@@ -456,26 +458,28 @@ class RoboKoop(SAC):
         key_images = [observations[:, 0], bootstrap, later.flatten(0, 1)]
         n_keys = sum(len(images) for images in key_images)  # the extra target crops of o_{t+n'} follow these rows
         key_images += [bootstrap] * (self.target_augmentations - 1)
-        key_input = self.policy.augment(th.cat(key_images), dtype)
+        with part("cropping"):
+            key_input = self.policy.augment(th.cat(key_images), dtype)
         encoder, key_encoder, head = self.policy.encoder, self.policy.key_encoder, self.policy.actor.koopman_head
         on_latent = self.policy.actor.head_input == "latent"
         spr = self.policy.self_predictive
         to_encoder = head is not None and (self.policy.prediction_trains_encoder or spr is not None)
         with self._autocast():
-            if to_encoder:  # the predicted samples in a call of their own: L_pred's backward covers only them
-                predicted_trunk = encoder.trunk(query_input[:n_pred])
-                query_trunk = th.cat([predicted_trunk, encoder.trunk(query_input[n_pred:])])
-            else:
-                query_trunk = encoder.trunk(query_input)
-            critic_latents = encoder.project(query_trunk)
-            latents, query_trunk = critic_latents[:batch_size], query_trunk[:batch_size]
-            if head is not None:
-                head_input = latents if on_latent else query_trunk
-                actor_latents = head(head_input.detach()).float()
-                # y_t with grad into the encoder: the SPR-form loss's start, and L_pred's with prediction_trains_encoder
-                start = head(latents[:n_pred] if on_latent else predicted_trunk).float() if to_encoder else None
-                prediction_inputs = start if self.policy.prediction_trains_encoder else actor_latents[:n_pred].detach()
-            with th.no_grad():
+            with part("encoder forward"):
+                if to_encoder:  # the predicted samples in a call of their own: L_pred's backward covers only them
+                    predicted_trunk = encoder.trunk(query_input[:n_pred])
+                    query_trunk = th.cat([predicted_trunk, encoder.trunk(query_input[n_pred:])])
+                else:
+                    query_trunk = encoder.trunk(query_input)
+                critic_latents = encoder.project(query_trunk)
+                latents, query_trunk = critic_latents[:batch_size], query_trunk[:batch_size]
+                if head is not None:
+                    head_input = latents if on_latent else query_trunk
+                    actor_latents = head(head_input.detach()).float()
+                    # y_t with grad into the encoder: the SPR-form loss's start, and L_pred's with prediction_trains_encoder
+                    start = head(latents[:n_pred] if on_latent else predicted_trunk).float() if to_encoder else None
+                    prediction_inputs = start if self.policy.prediction_trains_encoder else actor_latents[:n_pred].detach()
+            with th.no_grad(), part("key-encoder passes"):
                 key_trunk = key_encoder.trunk(key_input)
                 key_latents = key_encoder.project(key_trunk)
                 keys, extra_next = key_latents[:n_keys].float(), key_latents[n_keys:].float()
@@ -524,39 +528,46 @@ class RoboKoop(SAC):
 
         ``goal``: this step's goal latent (the goal image is encoded once per step).
         """
-        returns = n_step_returns(batch.step_rewards, batch.step_dones, batch.mask, self.gamma, self.n_step)
+        with part("n-step returns"):
+            returns = n_step_returns(batch.step_rewards, batch.step_dones, batch.mask, self.gamma, self.n_step)
         encodings = self._encode(batch, returns.bootstrap_index)
         latents, targets = encodings.latents, encodings.targets
         critic = self.policy.critic
-        target_q = self._critic_target(encodings, returns, goal)
-        repeats = self.critic_augmentations
-        with self._q_autocast():
-            current_q = critic.q_values(encodings.critic_latents, batch.actions[:, 0].repeat(repeats, 1))
-        target_q = target_q.repeat(repeats, 1)  # each crop of o_t against the same target: the mean over the M crops
-        critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
-        losses = {"train/critic_loss": critic_loss}
-        if self.aux_callback is not None:
-            n_pred = targets.shape[0]
-            aux = self.aux_callback.losses(self.policy, latents, encodings.positives, batch.actions[:n_pred], targets,
-                                           batch.mask[:n_pred], prediction_inputs=encodings.prediction_inputs,
-                                           self_predictive_inputs=encodings.self_predictive_inputs,
-                                           self_predictive_targets=encodings.self_predictive_targets)
-            losses.update({f"train/{k}": v for k, v in aux.items()})
-        total = sum(losses.values())
-        for name, value in losses.items():
-            self._check_finite(name, value)
-        logs = {k: v.item() for k, v in losses.items()}
+        with part("critic target"):
+            target_q = self._critic_target(encodings, returns, goal)
+        with part("losses"):
+            repeats = self.critic_augmentations
+            with self._q_autocast():
+                current_q = critic.q_values(encodings.critic_latents, batch.actions[:, 0].repeat(repeats, 1))
+            target_q = target_q.repeat(repeats, 1)  # each crop of o_t against the same target: the mean over the M crops
+            critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
+            losses = {"train/critic_loss": critic_loss}
+            if self.aux_callback is not None:
+                n_pred = targets.shape[0]
+                aux = self.aux_callback.losses(self.policy, latents, encodings.positives, batch.actions[:n_pred], targets,
+                                               batch.mask[:n_pred], prediction_inputs=encodings.prediction_inputs,
+                                               self_predictive_inputs=encodings.self_predictive_inputs,
+                                               self_predictive_targets=encodings.self_predictive_targets)
+                losses.update({f"train/{k}": v for k, v in aux.items()})
+            total = sum(losses.values())
+            for name, value in losses.items():
+                self._check_finite(name, value)
+            logs = {k: v.item() for k, v in losses.items()}
         if self._is_diagnostic_step():
-            logs.update(self._encoder_gradient_norms(losses))
+            with part("diagnostics"):
+                logs.update(self._encoder_gradient_norms(losses))
         if self.policy.auxiliary_optimizer is not None:
             self._step_per_loss(losses)
         else:
             critic.optimizer.zero_grad()
             self.policy.koopman_optimizer.zero_grad()
-            total.backward()
-            critic.optimizer.step()
+            with part("backward: joint"):
+                total.backward()
+            with part("Adam: critic"):
+                critic.optimizer.step()
             if "train/prediction_loss" in losses:
-                self.policy.koopman_optimizer.step()
+                with part("Adam: prediction"):
+                    self.policy.koopman_optimizer.step()
         return encodings, logs
 
     def _step_per_loss(self, losses: dict[str, th.Tensor]) -> None:
@@ -573,25 +584,27 @@ class RoboKoop(SAC):
         auxiliary = [value for name, value in losses.items()
                      if name not in ("train/critic_loss", "train/self_predictive_loss")
                      and not (own_adam and name == "train/prediction_loss")]
-        steps = [(sum(auxiliary), self.policy.auxiliary_optimizer)] if auxiliary else []
-        steps.append((losses["train/critic_loss"], self.policy.critic.optimizer))  # after: the order the steps had before
+        steps = [("contrastive", sum(auxiliary), self.policy.auxiliary_optimizer)] if auxiliary else []
+        steps.append(("critic", losses["train/critic_loss"], self.policy.critic.optimizer))  # after: the order the steps had before
         if prediction is not None:
-            steps.append((prediction, self.policy.koopman_optimizer))
+            steps.append(("prediction", prediction, self.policy.koopman_optimizer))
         if self_predictive is not None:
-            steps.append((self_predictive, self.policy.self_predictive_optimizer))
+            steps.append(("SPR", self_predictive, self.policy.self_predictive_optimizer))
         gradients = []
-        for i, (loss, optimizer) in enumerate(steps):
+        for i, (name, loss, optimizer) in enumerate(steps):
             params = [p for group in optimizer.param_groups for p in group["params"]]
             for param in params:
                 param.grad = None
             # backward, not autograd.grad: accumulation gives each .grad its parameter's memory layout, which the
             # fused Adam kernel assumes (autograd.grad may return a transposed view: Adam then steps the wrong entries)
-            loss.backward(inputs=params, retain_graph=i < len(steps) - 1)
+            with part(f"backward: {name}"):
+                loss.backward(inputs=params, retain_graph=i < len(steps) - 1)
             gradients.append((params, [param.grad for param in params]))
-        for (params, grads), (_, optimizer) in zip(gradients, steps, strict=True):
+        for (params, grads), (name, _, optimizer) in zip(gradients, steps, strict=True):
             for param, grad in zip(params, grads, strict=True):
                 param.grad = grad
-            optimizer.step()
+            with part(f"Adam: {name}"):
+                optimizer.step()
 
     def _critic_target(self, encodings: Encodings, returns: NStepReturns, goal=None) -> th.Tensor:
         """``G_t + gamma^n' (1 - d) (min_i Q_targ,i(z_{t+n'}, u') - alpha log pi(u' | y_{t+n'}))``, u' sampled; no
@@ -642,45 +655,56 @@ class RoboKoop(SAC):
     def _actor_and_entropy_update(self, encodings: Encodings, goal=None) -> dict[str, float]:
         """Actor loss on the detached encoder (trains Koopman, Q, R, goal, std and the own head), then the temperature."""
         actor, critic = self.policy.actor, self.policy.critic
-        critic_latents = encodings.latents.detach().float()
-        latents = critic_latents if encodings.actor_latents is None else encodings.actor_latents
-        if self.policy.koopman_options["self_predictive_head"]:  # the SPR step has moved the head since the encodings
-            with self._autocast():
-                latents = actor.koopman_head(encodings.actor_head_inputs).float()
-        gains = actor.lqr_gains(goal)
-        actions, log_prob = actor.action_log_prob_from_features(latents, gains)
-        log_prob = log_prob.reshape(-1, 1)
-        with self._q_autocast():
-            q_pi = th.cat(critic.q_values(critic_latents, actions), dim=1).min(dim=1, keepdim=True).values
-        actor_loss = (self._entropy_coefficient() * log_prob - q_pi).mean()
-        self._check_finite("actor_loss", actor_loss)
-        logs = self._actor_diagnostics(latents, gains, critic_latents) if self._is_diagnostic_step() else {}
+        with part("LQR solve"):
+            gains = actor.lqr_gains(goal)
+        with part("actor forward"):
+            critic_latents = encodings.latents.detach().float()
+            latents = critic_latents if encodings.actor_latents is None else encodings.actor_latents
+            if self.policy.koopman_options["self_predictive_head"]:  # the SPR step has moved the head since the encodings
+                with self._autocast():
+                    latents = actor.koopman_head(encodings.actor_head_inputs).float()
+            actions, log_prob = actor.action_log_prob_from_features(latents, gains)
+            log_prob = log_prob.reshape(-1, 1)
+            with self._q_autocast():
+                q_pi = th.cat(critic.q_values(critic_latents, actions), dim=1).min(dim=1, keepdim=True).values
+            actor_loss = (self._entropy_coefficient() * log_prob - q_pi).mean()
+            self._check_finite("actor_loss", actor_loss)
+        logs = {}
+        if self._is_diagnostic_step():
+            with part("diagnostics"):
+                logs = self._actor_diagnostics(latents, gains, critic_latents)
         actor.optimizer.zero_grad()
         # only the actor's parameters: the Q networks' weight gradients (discarded by the critic's next zero_grad) are
         # not computed at all
-        actor_loss.backward(inputs=[p for group in actor.optimizer.param_groups for p in group["params"]])
-        actor.optimizer.step()
+        with part("backward: actor"):
+            actor_loss.backward(inputs=[p for group in actor.optimizer.param_groups for p in group["params"]])
+        with part("Adam: actor"):
+            actor.optimizer.step()
         logs.update({"train/actor_loss": actor_loss.item(), "train/ent_coef": self._entropy_coefficient().item()})
         if self.ent_coef_optimizer is not None:
-            ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
-            self._check_finite("ent_coef_loss", ent_coef_loss)
-            self.ent_coef_optimizer.zero_grad()
-            ent_coef_loss.backward()
-            self.ent_coef_optimizer.step()
-            logs["train/ent_coef_loss"] = ent_coef_loss.item()
+            with part("temperature"):
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                self._check_finite("ent_coef_loss", ent_coef_loss)
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+                logs["train/ent_coef_loss"] = ent_coef_loss.item()
         return logs
 
     def _gradient_step(self, batch_size: int) -> dict[str, float]:
-        batch = self.replay_buffer.sample_sequences(batch_size, self.koopman_horizon, env=self._vec_normalize_env)
-        goal = self.policy.actor.goal()
+        with part("replay sampling"):
+            batch = self.replay_buffer.sample_sequences(batch_size, self.koopman_horizon, env=self._vec_normalize_env)
+        with part("goal latent"):
+            goal = self.policy.actor.goal()
         encodings, logs = self._critic_and_auxiliary_update(batch, goal)
         if self._n_updates % self.actor_update_freq == 0:
             logs.update(self._actor_and_entropy_update(encodings, goal))
         if self._n_updates % self.target_update_interval == 0:
-            soft_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
-            soft_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)
-            if self.policy.self_predictive is not None:
-                soft_update(*self.policy.self_predictive.ema_pairs(self.policy.actor.koopman_head), self.encoder_tau)
+            with part("target EMAs"):
+                soft_update(self.critic.q_parameters(), self.critic_target.q_parameters(), self.tau)
+                soft_update(self.policy.encoder.parameters(), self.policy.key_encoder.parameters(), self.encoder_tau)
+                if self.policy.self_predictive is not None:
+                    soft_update(*self.policy.self_predictive.ema_pairs(self.policy.actor.koopman_head), self.encoder_tau)
         self._n_updates += 1
         return logs
 
