@@ -197,6 +197,27 @@ def test_gaussian_noise_has_the_documented_std():
     assert diff.std() == pytest.approx(0.05 * 255, rel=0.05)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_gaussian_noise_rounds_to_the_nearest_grey_level(seed):
+    """On a 256x256x3 frame away from the clipping bounds, the noise's mean shift is below 0.1 grey level: a cast that
+    rounds down would shift it by -0.5."""
+    env = GaussianPixelNoise(LinearPointMass(image_size=64), std=0.05)
+    env.reset(seed=seed)
+    frame = np.full((256, 256, 3), 128, dtype=np.uint8)
+    assert abs((env.observation(frame).astype(float) - 128).mean()) < 0.1
+
+
+def test_rain_blends_streaks_to_the_nearest_grey_level():
+    """A streak pixel is (1 - w) x + w 220, rounded to nearest (checked by hand on every streak pixel of a frame)."""
+    env = Rain(LinearPointMass(), density="high", intensity=0.7)
+    env.reset(seed=0)
+    frame = np.full((256, 256, 3), 102, dtype=np.uint8)
+    out = env.observation(frame).astype(int)
+    streak = out[..., 0] != 102
+    assert streak.mean() > 0.05
+    assert np.all(out[streak] == 185)  # 0.3 x 102 + 0.7 x 220 = 184.6: 185 to nearest, 184 when rounded down
+
+
 def test_rain_density_orders_the_changed_pixels():
     frame = np.zeros((100, 100, 3), dtype=np.uint8)
     fractions = []

@@ -771,7 +771,9 @@ PERTURBATIONS = {
 }
 
 
-def perturbed_env(task: str, kind: str, level, size: int, seed: int):
+def perturbed_env(task: str, kind: str, level, size: int, seed: int, env_kwargs: dict | None = None):
+    """The evaluation env of ``task`` at one ``level`` of one perturbation ``kind`` (level 0 or "none": no wrapper), its
+    frames ``size`` px and otherwise drawn with ``env_kwargs`` (a run's own, such as its shadow map), 3 frames stacked."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecFrameStack
 
@@ -788,7 +790,19 @@ def perturbed_env(task: str, kind: str, level, size: int, seed: int):
             return ExternalForce(env, p=level)
         return env
 
-    return VecFrameStack(make_vec_env(lambda: make_dmc(task, height=size, width=size), n_envs=1, seed=seed, wrapper_class=wrap), 3)
+    frames = {**(env_kwargs or {}), "height": size, "width": size}
+    return VecFrameStack(make_vec_env(lambda: make_dmc(task, **frames), n_envs=1, seed=seed, wrapper_class=wrap), 3)
+
+
+def run_env_kwargs(experiment: str, variant: str, task: str, profile: str) -> dict:
+    """The ``env_kwargs`` a variant's runs train with (its YAML entry), for evaluation on the frames it learned from."""
+    _, config = variant_config(variant, task, profile, experiment_runs(experiment, task, profile) / "configs")
+    return _load_entry(config, task, profile).get("env_kwargs", {})
+
+
+#: The robustness protocol's frames: drawn with each run's own ``env_kwargs`` (results without this mark were drawn
+#: with dm-control's default shadow map and are measured again).
+FRAMES_AS_TRAINED = "the run's env_kwargs"
 
 
 def robustness_label(experiment: str, variant: str, profile: str) -> str:
@@ -805,7 +819,8 @@ def cmd_robustness(args) -> None:
 
     out = BENCH / f"robustness_{args.env}.json"
     previous = json.loads(out.read_text()) if out.exists() else {}
-    same_protocol = previous.get("episodes") == args.episodes and previous.get("levels") == json.loads(json.dumps(PERTURBATIONS))
+    same_protocol = (previous.get("episodes") == args.episodes and previous.get("levels") == json.loads(json.dumps(PERTURBATIONS))
+                     and previous.get("frames") == FRAMES_AS_TRAINED)
     # Evaluation is deterministic (fixed env seeds, deterministic actions): a model evaluated before under the same
     # protocol keeps its scores, so adding one model does not re-evaluate the others.
     # A model no longer on disk keeps the scores it was measured at; one trained again is measured again.
@@ -821,11 +836,12 @@ def cmd_robustness(args) -> None:
                 continue
             model = load_trained(variant, path)
             size = model.observation_space.shape[-1]
+            env_kwargs = run_env_kwargs(experiment, variant, args.env, args.profile)
             scores = {}
             for kind, levels in PERTURBATIONS.items():
                 scores[kind] = []
                 for level in levels:
-                    env = perturbed_env(args.env, kind, level, size, seed=1000 + seed)
+                    env = perturbed_env(args.env, kind, level, size, seed=1000 + seed, env_kwargs=env_kwargs)
                     mean, _ = evaluate_policy(model, env, n_eval_episodes=args.episodes, deterministic=True)
                     scores[kind].append(float(mean))
                     env.close()
@@ -836,7 +852,7 @@ def cmd_robustness(args) -> None:
         for kind in PERTURBATIONS:
             results[kind].setdefault(key.split("/")[0], []).append(entry["scores"][kind])
     out.write_text(json.dumps({"levels": PERTURBATIONS, "results": results, "episodes": args.episodes,
-                               "per_model": per_model}, indent=1))
+                               "frames": FRAMES_AS_TRAINED, "per_model": per_model}, indent=1))
     import matplotlib
 
     matplotlib.use("Agg")

@@ -45,7 +45,7 @@ class GaussianPixelNoise(_FramePerturbation):
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
         noise = self.rng.normal(0.0, self.std * 255.0, observation.shape)
-        return np.clip(observation + noise, 0, 255).astype(np.uint8)
+        return np.clip(np.rint(observation + noise), 0, 255).astype(np.uint8)  # to nearest: a cast alone rounds down
 
 
 class Rain(_FramePerturbation):
@@ -94,7 +94,7 @@ class Rain(_FramePerturbation):
         mask = self.rain_mask(*observation.shape[:2])
         out = observation.astype(np.float32)
         out[mask] = (1 - self.intensity) * out[mask] + self.intensity * 220.0
-        return out.astype(np.uint8)
+        return np.rint(out).astype(np.uint8)  # to nearest: a cast alone rounds down
 
 
 class CameraJerk(_FramePerturbation):
