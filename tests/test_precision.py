@@ -9,6 +9,7 @@ import torch as th
 import sb3_robokoop  # noqa: F401  (registers the ids)
 from sb3_robokoop import RoboKoop, precision
 from sb3_robokoop.precision import cpu_flags, cpu_has_native_bf16, resolve_bf16
+from tests.helpers import skip_unless_ci
 
 ICE_LAKE = "processor\t: 0\nflags\t\t: fpu sse2 avx2 avx512f avx512bw avx512_vnni\n"
 SAPPHIRE_RAPIDS = "processor\t: 0\nflags\t\t: fpu sse2 avx2 avx512f avx512_bf16 amx_bf16 amx_tile\n"
@@ -46,7 +47,7 @@ def test_the_cpu_name_carries_the_family_and_model_that_tell_generations_apart(t
 def test_torch_probes_agree_with_proc_cpuinfo():
     flags = cpu_flags()
     if not flags:
-        pytest.skip("no /proc/cpuinfo flags on this machine")
+        skip_unless_ci("no /proc/cpuinfo flags on this machine")
     assert cpu_has_native_bf16()[0] == bool({"avx512_bf16", "amx_bf16"} & flags)
 
 

@@ -19,7 +19,12 @@ from sb3_robokoop.training_state import restore_training_state
 from tests.helpers import ACTION_ROUNDING, SMALL_POLICY, pixel_env, small_model
 
 ROOT = Path(__file__).resolve().parent.parent
-MODEL_KWARGS = json.dumps(dict(learning_starts=50, batch_size=16, buffer_size=1000, device="cpu", policy_kwargs=SMALL_POLICY))
+#: The CPU profile's own settings (hyperparams/robokoop_cpu.yml) on the small test images: the SPR-form loss, the
+#: 3-step target, a second stride-2 convolution, channels_last, fp32, a quarter of the batch predicted.
+CPU_DEFAULT = dict(n_step=3, prediction_batch_fraction=0.25, bf16=False,
+                   policy_kwargs={**SMALL_POLICY, "self_predictive": True, "features_extractor_kwargs": {
+                       **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True, "conv_strides": [2, 2, 1, 1]}})
+MODEL_KWARGS = json.dumps(dict(learning_starts=50, batch_size=16, buffer_size=1000, device="cpu", **CPU_DEFAULT))
 
 
 def _resume_cmd(ckpt, total):
@@ -38,8 +43,10 @@ def _assert_same_buffer(a, b):
 
 
 def _assert_same_run(a, b):
-    """Two runs at the same point: update count, parameters, every optimiser state, the temperature, the buffer."""
+    """Two runs at the same point: update count, parameters (the SPR-form loss's target head and projection among them),
+    every optimiser state, the temperature, the buffer."""
     assert a._n_updates == b._n_updates
+    assert a.policy.state_dict().keys() == b.policy.state_dict().keys()
     assert th.equal(_params(a), _params(b))
     assert all(th.equal(x, y) for x, y in zip(_optimizer_states(a), _optimizer_states(b), strict=True))
     assert th.equal(a.log_ent_coef, b.log_ent_coef)
@@ -51,10 +58,10 @@ KILL_AT, SAVE_FREQ = 250, 100
 
 
 def test_kill_9_then_resume_reaches_the_total(tmp_path):
-    """zoo_scripts/resume.py's own run, killed by SIGKILL at step 250 (checkpoints every 100), then resumed by the
-    same command: it resumes from step 200, so exactly the 50 transitions after the last checkpoint are lost (fewer
-    than one interval), and the resumed run ends as the run never killed does: every parameter, optimiser state,
-    the temperature, the update count and every field of the replay buffer."""
+    """zoo_scripts/resume.py's own run in the CPU profile's settings, killed by SIGKILL at step 250 (checkpoints every
+    100), then resumed by the same command: it resumes from step 200, so exactly the 50 transitions after the last
+    checkpoint are lost (fewer than one interval), and the resumed run ends as the run never killed does: every
+    parameter, optimiser state, the temperature, the update count and every field of the replay buffer."""
     ckpt = tmp_path / "ckpt"
     killer = textwrap.dedent(f"""
         import os, signal, sys
@@ -130,7 +137,8 @@ PROFILES = {
     "bf16 and channels_last": dict(bf16=True, prediction_batch_fraction=0.25,
                         policy_kwargs={**SMALL_POLICY, "features_extractor_kwargs": {
                             **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True}}),
-    "per-loss encoder": dict(policy_kwargs={**SMALL_POLICY, "encoder_updates": "per_loss"}),
+    "cpu default": CPU_DEFAULT,
+    "joint encoder update": dict(policy_kwargs={**SMALL_POLICY, "encoder_updates": "joint"}),
     "prediction to encoder": dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": True}),
     "latent exploration std": dict(policy_kwargs={**SMALL_POLICY, "exploration_std": "latent"}),
     "wrapped buffer": dict(buffer_size=100),
@@ -153,9 +161,10 @@ def test_same_seed_same_parameters_different_seed_different(profile):
 
 
 def _optimizers(model):
-    """Every optimiser of a RoboKoop model (the auxiliary one only with ``encoder_updates="per_loss"``)."""
+    """Every optimiser of a RoboKoop model (the auxiliary one only with ``encoder_updates="per_loss"``, the SPR-form
+    loss's only with ``self_predictive``)."""
     optimizers = [model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer, model.policy.koopman_optimizer,
-                  model.policy.auxiliary_optimizer]
+                  model.policy.auxiliary_optimizer, model.policy.self_predictive_optimizer]
     return [o for o in optimizers if o is not None]
 
 
@@ -170,7 +179,8 @@ RESUME_ENVS = {"point mass": dict(env_id="RoboKoop/LinearPointMass-v0"),
 
 @pytest.mark.parametrize("checkpoint_at,profile,task", [(30, "fp32", "point mass"), (130, "fp32", "point mass"),
                                                         (130, "bf16 and channels_last", "point mass"),
-                                                        (130, "per-loss encoder", "point mass"),
+                                                        (130, "cpu default", "point mass"),
+                                                        (130, "joint encoder update", "point mass"),
                                                         (130, "prediction to encoder", "point mass"),
                                                         (130, "wrapped buffer", "point mass"),
                                                         (130, "fp32", "cartpole")])
@@ -191,6 +201,9 @@ def test_resume_then_more_steps_equals_training_straight_through(tmp_path, check
     resumed.learn(230 - checkpoint_at, reset_num_timesteps=False)
     assert resumed.num_timesteps == 230
     _assert_same_run(resumed, straight)
+    if profile == "cpu default":  # the SPR-form loss's EMA targets are part of what resumes exactly
+        assert any(".target_head." in key for key in resumed.policy.state_dict())
+        assert any(".target_projection." in key for key in resumed.policy.state_dict())
     assert resumed.replay_buffer.full == (profile == "wrapped buffer")  # 230 transitions and resets in 100 slots wrap
     assert resumed.use_bf16 == straight.use_bf16 == bool(PROFILES[profile].get("bf16"))
 
@@ -259,6 +272,25 @@ def test_non_finite_loss_through_learn_stops_before_any_update_and_keeps_checkpo
     assert all(th.equal(a.nan_to_num(7.0), b.nan_to_num(7.0)) for a, b in zip(after, before))
     assert (tmp_path / "step_60.zip").read_bytes() == checkpoint
     assert json.loads((tmp_path / "latest.json").read_text())["num_timesteps"] == 60
+
+
+def test_a_non_finite_spr_projection_stops_before_any_update_and_keeps_checkpoints(tmp_path):
+    """The CPU profile's SPR-form loss: a NaN in its projection, which only that loss reads, stops the step with an
+    error naming self_predictive_loss; no parameter or optimiser state moved, its own Adam's included, and the last
+    checkpoint is the one written before."""
+    model = small_model(**CPU_DEFAULT)
+    model.learn(60, callback=AtomicCheckpointCallback(60, str(tmp_path)))
+    checkpoint = (tmp_path / "step_60.zip").read_bytes()
+    with th.no_grad():
+        model.policy.self_predictive.projection.weight.fill_(float("nan"))
+    before = _all_state(model)
+    assert model.policy.self_predictive_optimizer in _optimizers(model)
+    with pytest.raises(FloatingPointError, match=r"self_predictive_loss became non-finite .* at gradient step"):
+        model.learn(60, reset_num_timesteps=False, callback=AtomicCheckpointCallback(1, str(tmp_path)))
+    after = _all_state(model)
+    assert len(after) == len(before)
+    assert all(th.equal(a.nan_to_num(7.0), b.nan_to_num(7.0)) for a, b in zip(after, before))
+    assert (tmp_path / "step_60.zip").read_bytes() == checkpoint
 
 
 def test_a_non_finite_prediction_loss_stops_before_any_update(tmp_path, monkeypatch):

@@ -80,18 +80,37 @@ def test_gradient_step_trains_encoder_projection_and_predictor_and_moves_targets
         th.testing.assert_close(target, (1 - tau) * before + tau * param.detach(), rtol=1e-5, atol=1e-6)
 
 
-def test_save_load_keeps_the_loss_modules_and_their_adam(tmp_path):
+def _same_optimizer_state(a: dict, b: dict) -> bool:
+    """Two optimiser state dicts equal in every entry: each parameter's step, moments and the param groups."""
+    if a["param_groups"] != b["param_groups"] or a["state"].keys() != b["state"].keys():
+        return False
+    return all(a["state"][k].keys() == b["state"][k].keys()
+               and all(th.equal(th.as_tensor(v), th.as_tensor(b["state"][k][name])) for name, v in a["state"][k].items())
+               for k in a["state"])
+
+
+def test_save_load_keeps_the_loss_modules_and_their_adam_and_the_next_step_matches(tmp_path):
+    """The loss's modules and its whole Adam state survive save/load, and one gradient step of the loaded model on the
+    same batch and random state moves every parameter exactly as the never-saved model's step does."""
     model = small_model(policy_kwargs=SPR_POLICY)
     model.learn(60)
     model.save(tmp_path / "spr.zip")
     loaded = RoboKoop.load(tmp_path / "spr.zip", env=model.env, device="cpu")
     for a, b in zip(model.policy.self_predictive.state_dict().values(), loaded.policy.self_predictive.state_dict().values()):
         assert th.equal(a, b)
-    saved = model.policy.self_predictive_optimizer.state_dict()["state"]
-    restored = loaded.policy.self_predictive_optimizer.state_dict()["state"]
-    assert saved.keys() == restored.keys() and len(saved) > 0
-    for key in saved:
-        assert th.equal(saved[key]["exp_avg"], restored[key]["exp_avg"])
+    saved, restored = model.policy.self_predictive_optimizer.state_dict(), loaded.policy.self_predictive_optimizer.state_dict()
+    assert len(saved["state"]) > 0 and _same_optimizer_state(saved, restored)
+
+    loaded.replay_buffer = model.replay_buffer  # the buffer is not in the zip: the same data for both
+    loaded._init_callback(None)  # learn() installs the auxiliary losses' callback, as it did for the original
+    for m in (model, loaded):
+        np.random.seed(11)  # the batch
+        th.manual_seed(11)  # the crops and the sampled actions
+        m._gradient_step(16)
+    for (name, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values(), strict=True):
+        assert th.equal(a, b), name
+    assert _same_optimizer_state(model.policy.self_predictive_optimizer.state_dict(),
+                                 loaded.policy.self_predictive_optimizer.state_dict())
 
 
 def test_self_predictive_head_lets_the_loss_step_the_actors_head_and_the_actor_step_reads_the_stepped_head():
@@ -144,3 +163,39 @@ def test_self_predictive_head_lets_the_loss_step_the_actors_head_and_the_actor_s
 def test_unsupported_settings_are_refused(options, message):
     with pytest.raises(ValueError, match=message):
         small_model(policy_kwargs={**SMALL_POLICY, **options})
+
+
+@pytest.mark.parametrize("n_step", [1, 3])
+def test_the_targets_are_the_target_head_of_the_key_trunk_on_each_later_frame(n_step):
+    """With crops the size of the frames (no shift), the SPR targets of sample p at step k are
+    ``target_head(key_encoder.trunk(o_{t+k+1}))``, computed here from the raw frames, for the one-step and the 3-step
+    critic target (whose key rows are laid out differently); moving only ``target_head`` moves them and nothing
+    else of the step's encodings; the inputs are the actor latents of o_t with gradient into the encoder."""
+    from sb3_robokoop.returns import n_step_returns
+
+    frame_size = 32  # LinearPointMass' frames
+    policy = {**SPR_POLICY, "features_extractor_kwargs": {**SPR_POLICY["features_extractor_kwargs"], "crop_size": frame_size}}
+    model = small_model(policy_kwargs=policy, n_step=n_step)
+    model.learn(60)
+    batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
+    returns = n_step_returns(batch.step_rewards, batch.step_dones, batch.mask, model.gamma, model.n_step)
+    encodings = model._encode(batch, returns.bootstrap_index)
+    n_pred, horizon = model.prediction_batch_size(16), model.koopman_horizon
+    frames = batch.observations[:n_pred].float() / 255.0  # (P, H + 1, C, h, w)
+    spr, key_encoder, head = model.policy.self_predictive, model.policy.key_encoder, model.policy.actor.koopman_head
+    with th.no_grad():
+        expected = spr.target_head(key_encoder.trunk(frames[:, 1:].flatten(0, 1))).reshape(n_pred, horizon, -1)
+    th.testing.assert_close(encodings.self_predictive_targets, expected, rtol=1e-5, atol=1e-6)
+
+    inputs = encodings.self_predictive_inputs
+    th.testing.assert_close(inputs, head(model.policy.encoder.trunk(frames[:, 0])), rtol=1e-5, atol=1e-6)
+    trunk_weight = model.policy.encoder.trunk_output_layer.weight
+    assert th.autograd.grad(inputs.sum(), trunk_weight)[0].abs().sum() > 0
+
+    with th.no_grad():
+        spr.target_head[0].weight.add_(0.05)
+    moved = model._encode(batch, returns.bootstrap_index)
+    assert not th.allclose(moved.self_predictive_targets, encodings.self_predictive_targets)
+    for field in encodings._fields:
+        if field != "self_predictive_targets" and getattr(encodings, field) is not None:
+            assert th.equal(getattr(moved, field), getattr(encodings, field)), field

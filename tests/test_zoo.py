@@ -73,6 +73,24 @@ def test_without_conf_the_zoo_uses_the_bundled_profile_of_the_device(tmp_path):
     assert model.num_timesteps == 1010 and model._n_updates >= 10  # a gradient step for every step past learning_starts
 
 
+def test_the_bundled_cpu_profile_trains_through_the_zoo_on_any_host(tmp_path):
+    """The CPU profile named explicitly (``-conf`` of the installed file, ``--device cpu``), so that a host with a GPU,
+    whose bare command takes the paper's profile, tests the profile CPU users get too: its settings reach the model."""
+    import sb3_robokoop
+    from sb3_robokoop import RoboKoop
+
+    profile = Path(sb3_robokoop.__file__).parent / "hyperparams" / "robokoop_cpu.yml"
+    _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", str(profile), "--device", "cpu", "-n", "1010",
+         "--eval-freq", "-1", "--seed", "0", cwd=tmp_path)
+    model = RoboKoop.load(tmp_path / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1" / "RoboKoop-cartpole-swingup-v0.zip",
+                          device="cpu")
+    encoder = model.policy.encoder
+    assert (model.n_step, model.batch_size, model.use_bf16) == (3, 64, False)
+    assert model.policy.self_predictive is not None and encoder.channels_last
+    assert (encoder.crop_size, encoder.conv_strides, encoder.features_dim) == (64, (2, 2, 1, 1), 64)
+    assert model.observation_space.shape == (9, 72, 72) and model._n_updates >= 10
+
+
 def test_train_saves_final_best_and_buffer(trained):
     _, run = trained
     for name in ("RoboKoop-cartpole-swingup-v0.zip", "best_model.zip", "replay_buffer.pkl"):
