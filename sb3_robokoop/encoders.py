@@ -40,39 +40,6 @@ def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...
     return nn.Sequential(*layers, nn.Linear(in_features, features_dim), nn.LayerNorm(features_dim))
 
 
-def _fused_conv_relu_applies(x: th.Tensor) -> bool:
-    """Whether ``fused_conv_relu`` computes what ``Conv2d`` then ``ReLU`` would: fp32 on a CPU with oneDNN, no autograd
-    (the fused call has no backward) and no autocast (it has no autocast rule)."""
-    return (not th.is_grad_enabled() and x.device.type == "cpu" and x.dtype == th.float32 and th.backends.mkldnn.is_available()
-            and not th.is_autocast_enabled("cpu") and hasattr(th.ops.mkldnn, "_convolution_pointwise"))
-
-
-def fused_conv_relu(x: th.Tensor, conv: nn.Conv2d) -> th.Tensor:
-    """``relu(conv(x))`` in one oneDNN call (its ReLU post-op), for inference on a CPU: equal to the two modules."""
-    return th.ops.mkldnn._convolution_pointwise(x, conv.weight, conv.bias, list(conv.padding), list(conv.stride),
-                                                list(conv.dilation), conv.groups, "relu", [None], "")
-
-
-class ConvReluStack(nn.Sequential):
-    """``Conv2d``/``ReLU`` pairs, then ``Flatten``: the CNN trunk.
-
-    Without autograd and autocast on a CPU, each pair runs as one oneDNN call with the ReLU as its post-op
-    (``fused_conv_relu``): the same numbers bit for bit, one pass over each feature map fewer. The CPU profile's
-    gradient step takes 0.94x the time with it (its key-encoder passes run without autograd;
-    ``benchmark_compute.py --routes``). With autograd (the online encoder in training) it is the plain sequence.
-    """
-
-    def forward(self, x: th.Tensor) -> th.Tensor:
-        if not _fused_conv_relu_applies(x):
-            return super().forward(x)
-        for conv in self._convolutions():
-            x = fused_conv_relu(x, conv)
-        return x.flatten(1)
-
-    def _convolutions(self) -> list[nn.Conv2d]:
-        return [layer for layer in self if isinstance(layer, nn.Conv2d)]
-
-
 class KoopmanCnnEncoder(BaseFeaturesExtractor):
     """CURL conv encoder for channel-first stacked frames ``(3 * frame_stack, H, W)``.
 
@@ -112,7 +79,7 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
             # in place: a convolution keeps its input, not its output, for its backward pass; the gradients are the same
             # bit for bit, and the CPU profile's step is 2% cheaper (benchmark_compute.py --relu)
             layers += [nn.Conv2d(channels if i == 0 else num_filters, num_filters, 3, stride=stride), nn.ReLU(inplace=True)]
-        self.convs = ConvReluStack(*layers, nn.Flatten())
+        self.convs = nn.Sequential(*layers, nn.Flatten())
         with th.no_grad():
             n_flat = self.convs(th.zeros(1, channels, crop_size, crop_size)).shape[1]
         self.head = latent_head(n_flat, features_dim)
@@ -148,11 +115,7 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         return [layer for layer in self.convs if isinstance(layer, nn.Conv2d)][-1]
 
     def trunk(self, observations: th.Tensor) -> th.Tensor:
-        """The flattened convolution features, before the head (where CURL detaches its actor).
-
-        The key encoder's passes and ``predict`` run without autograd, so their convolutions take the fused
-        route of ``ConvReluStack``.
-        """
+        """The flattened convolution features, before the head (where CURL detaches its actor)."""
         x = center_crop(observations, self.crop_size)
         if self.channels_last:
             x = x.contiguous(memory_format=th.channels_last)

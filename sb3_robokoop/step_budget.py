@@ -17,19 +17,10 @@ import contextlib
 import time
 from collections import defaultdict
 
-import torch as th
-from torch.utils.flop_counter import FlopCounterMode, conv_flop_count, flop_registry, register_flop_formula
+from torch.utils.flop_counter import FlopCounterMode
 
 _active: StepBudget | None = None
 _NO_OP = contextlib.nullcontext()
-
-_FUSED_CONVOLUTION = getattr(th.ops.mkldnn, "_convolution_pointwise", None)
-if _FUSED_CONVOLUTION is not None and _FUSED_CONVOLUTION not in flop_registry:
-
-    @register_flop_formula(_FUSED_CONVOLUTION)
-    def _fused_convolution_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
-        """A fused convolution + ReLU does the convolution's multiply-adds (the ReLU, like every element-wise op, is free)."""
-        return conv_flop_count(x_shape, w_shape, out_shape)
 
 
 class StepBudget:

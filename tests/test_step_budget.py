@@ -1,54 +1,16 @@
-"""The step budget's parts and FLOPs, and the fused convolution + ReLU of passes without autograd."""
+"""The step budget: the parts a gradient step books, their FLOPs against a hand count, and no cost outside a budget."""
 
 import pytest
 import torch as th
-from torch.utils.flop_counter import FlopCounterMode
 
-from sb3_robokoop import encoders
-from sb3_robokoop.encoders import fused_conv_relu
 from sb3_robokoop.step_budget import StepBudget, part
-from tests.helpers import small_model
+from tests.helpers import SMALL_POLICY, small_model
 
 
 def conv_flops(batch: int, c_in: int, c_out: int, size: int, stride: int) -> int:
     """Multiply-adds of a 3x3 valid convolution, counted by hand (2 FLOPs each)."""
     out = (size - 3) // stride + 1
     return 2 * batch * out * out * c_out * c_in * 9
-
-
-@pytest.mark.parametrize("channels_last", [False, True])
-def test_fused_conv_relu_equals_the_convolution_then_relu(channels_last):
-    th.manual_seed(0)
-    conv = th.nn.Conv2d(9, 8, 3, stride=2)
-    x = th.rand(5, 9, 30, 30)
-    if channels_last:
-        conv, x = conv.to(memory_format=th.channels_last), x.contiguous(memory_format=th.channels_last)
-    with th.no_grad():
-        assert th.equal(fused_conv_relu(x, conv), th.relu(conv(x)))
-
-
-def test_the_trunk_fuses_only_without_autograd_and_autocast():
-    """Without grad the trunk takes the fused route and gives the modules' features bit for bit; with grad (training's
-    online pass) and under bf16 autocast it keeps the modules, whose backward and autocast rules it needs."""
-    model = small_model()
-    encoder = model.policy.encoder
-    x = th.rand(6, *model.observation_space.shape)
-    with th.no_grad():
-        fused = encoder.trunk(x)
-        modules = th.nn.Sequential.forward(encoder.convs, x[..., 2:30, 2:30])  # each module in turn
-    assert th.equal(fused, modules)
-    assert encoders._fused_conv_relu_applies(x) is False  # grad is on here
-    assert encoder.trunk(x).grad_fn is not None
-    with th.no_grad(), th.autocast("cpu", dtype=th.bfloat16):
-        assert encoder.trunk(x).dtype == th.bfloat16  # the autocast convolution, not the fp32 fused call
-
-
-def test_the_fused_convolution_counts_its_convolution_flops():
-    conv = th.nn.Conv2d(9, 32, 3, stride=2)
-    x = th.rand(4, 9, 64, 64)
-    with th.no_grad(), FlopCounterMode(display=False) as counter:
-        fused_conv_relu(x, conv)
-    assert counter.get_total_flops() == conv_flops(4, 9, 32, 64, 2)
 
 
 def test_part_records_nothing_outside_a_budget():
@@ -82,7 +44,7 @@ def test_a_gradient_step_books_its_parts_and_the_key_passes_flops():
     encoder = model.policy.key_encoder
     size, flops = encoder.crop_size, 0
     c_in = model.observation_space.shape[0]
-    for conv in (layer for layer in encoder.convs if isinstance(layer, th.nn.Conv2d)):
+    for conv in encoder.convs[:-1:2]:
         flops += conv_flops(n_keys, c_in, conv.out_channels, size, conv.stride[0])
         size, c_in = (size - 3) // conv.stride[0] + 1, conv.out_channels
     flat = encoder.head[0].in_features
@@ -91,3 +53,14 @@ def test_a_gradient_step_books_its_parts_and_the_key_passes_flops():
     flops += 2 * head_rows * flat * latent
     assert budget.flops["key-encoder passes"] == flops
     assert budget.flops["encoder forward"] > 0 and budget.flops["backward: critic"] > budget.flops["encoder forward"]
+
+
+def test_the_routes_fused_trunk_gives_the_modules_features():
+    """The fused convolution + ReLU route that ``benchmark_compute.py --routes`` times computes the trunk's features."""
+    from zoo_scripts.step_budget_report import fused_trunk
+
+    model = small_model(policy_kwargs={**SMALL_POLICY, "features_extractor_kwargs": {
+        **SMALL_POLICY["features_extractor_kwargs"], "channels_last": True}})
+    x = th.rand(6, 9, 28, 28).contiguous(memory_format=th.channels_last)
+    with th.no_grad():
+        assert th.equal(fused_trunk(model.policy.key_encoder.convs, x), model.policy.key_encoder.convs(x))

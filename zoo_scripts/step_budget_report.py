@@ -6,14 +6,19 @@ Each part of the gradient step is booked by ``sb3_robokoop.step_budget`` inside 
 over rounds of steps; FLOPs from ``torch.utils.flop_counter`` on one step: matmuls and convolutions, forward and
 backward). Beside the step: the action selection, the env step with its 72 px render, and evaluation, per agent step of
 ``make train`` (an evaluation of 5 episodes every 1250 agent steps). The machine's fp32 rates are measured in the
-same run at the step's own shapes: a [64, 1024] x [1024, 1024] matmul (the Q networks), a 1024^3 one, and the
-encoder's four 3x3 convolutions forward on the key batch (208 crops) and backward on the query batch (64). Each
-part's achieved GFLOP/s is set against the rate of its kind of arithmetic. Nothing is asserted: it prints and
-writes ``benchmarks/step_budget_<threads>t.json`` and ``.md``.
+same run, before and after the step (the better of the two), at the step's own shapes: a [64, 1024] x [1024, 1024]
+matmul (the Q networks), a 1024^3 one, and the encoder's four 3x3 convolutions forward on the key batch (208 crops)
+and backward on the query batch (64). Each part's achieved GFLOP/s is set against the rate of its kind of
+arithmetic. Nothing is asserted: it prints and writes ``benchmarks/step_budget_<threads>t.json`` and ``.md``.
+
+    python zoo_scripts/benchmark_compute.py --routes [--threads 1]
+
+times cheaper forms of the step beside today's, interleaved (``step_routes``): ``benchmarks/step_routes_<threads>t.json``.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from datetime import date
@@ -75,22 +80,26 @@ def machine_rates(model, repeats: int) -> dict[str, float]:
 
 def gradient_step_budget(model, repeats: int, steps_per_round: int = 5) -> dict:
     """Per step, in medians over ``repeats`` rounds of ``steps_per_round`` steps: the seconds of each part, and the
-    whole step's (timed around the same rounds, so its time outside the parts is the Python between them); the
-    FLOPs of each part on one (non-diagnostic) step."""
+    whole step's (timed around the same rounds, so its time outside the parts is the Python between them); a part
+    that does not run every step (the diagnostics) is its mean over all steps. The FLOPs of each part on one
+    (non-diagnostic) step."""
     batch_size = model.batch_size
     for _ in range(3):
         model._gradient_step(batch_size)
-    per_round: dict[str, list[float]] = {}
-    rounds = []
+    budgets, rounds = [], []
     for _ in range(repeats):
         with StepBudget() as budget:
             start = time.perf_counter()
             for _ in range(steps_per_round):
                 model._gradient_step(batch_size)
             rounds.append((time.perf_counter() - start) / steps_per_round)
-        for name, seconds in budget.seconds.items():
-            per_round.setdefault(name, []).append(seconds / steps_per_round)
-        per_round.setdefault("outside the parts", []).append(rounds[-1] - sum(budget.seconds.values()) / steps_per_round)
+        budgets.append(budget)
+    per_round: dict[str, list[float]] = {"outside the parts": [
+        total - sum(budget.seconds.values()) / steps_per_round for total, budget in zip(rounds, budgets)]}
+    for name in {name for budget in budgets for name in budget.seconds}:
+        values = [budget.seconds.get(name, 0.0) / steps_per_round for budget in budgets]
+        every_step = all(budget.calls.get(name, 0) >= steps_per_round for budget in budgets)
+        per_round[name] = values if every_step else [float(np.mean(values))]
     while model._is_diagnostic_step():
         model._gradient_step(batch_size)
     with StepBudget(count_flops=True) as counted:
@@ -134,9 +143,12 @@ def step_budget(make_model, make_env, repeats: int, threads: int) -> dict:
     """The whole budget on ``threads`` torch threads (see the module docstring)."""
     th.set_num_threads(threads)
     model = make_model()
-    rates = machine_rates(model, repeats)
+    before = machine_rates(model, repeats)
     gradient = gradient_step_budget(model, repeats)
     extras = agent_step_extras(model, make_env(), repeats)
+    # the kernels' rate is what they reach on this machine: the better of a measurement before and after the step's
+    # (a shared machine's speed drifts within a run)
+    rates = {name: max(rate, again) for (name, rate), again in zip(before.items(), machine_rates(model, repeats).values())}
     return {"cpu": cpu_model_name(), "torch_threads": threads, "torch": th.__version__, "date": str(date.today()),
             "load_1min": os.getloadavg()[0], "repeats": repeats, "rates_gflops": rates, **gradient, "agent_step": extras}
 
@@ -173,6 +185,15 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def fused_trunk(convs, x: th.Tensor) -> th.Tensor:
+    """The CNN trunk without autograd with each ``Conv2d``/``ReLU`` pair as one oneDNN call (its ReLU post-op, through
+    the private ``torch.ops.mkldnn._convolution_pointwise`` that inductor uses): the modules' features bit for bit."""
+    for conv in (layer for layer in convs if isinstance(layer, th.nn.Conv2d)):
+        x = th.ops.mkldnn._convolution_pointwise(x, conv.weight, conv.bias, list(conv.padding), list(conv.stride),
+                                                 list(conv.dilation), conv.groups, "relu", [None], "")
+    return x.flatten(1)
+
+
 def _interleaved(candidates: dict, repeats: int) -> dict[str, float]:
     """Median seconds of each callable, run in turn (after one warm-up round)."""
     times: dict[str, list[float]] = {name: [] for name in candidates}
@@ -188,30 +209,29 @@ def _interleaved(candidates: dict, repeats: int) -> dict[str, float]:
 def step_routes(model, repeats: int, threads: int) -> dict:
     """Routes to a cheaper step, each beside today's form in one run (medians, interleaved):
 
-    - the key encoder's convolutions with their ReLU fused (the default for every pass without autograd) against
-      separate ReLUs, for the key batch and for the whole gradient step;
+    - the key encoder's convolutions with their ReLU fused into one oneDNN call (``fused_trunk``) against the
+      modules, for the key batch and for the whole gradient step;
     - ``torch.compile`` (inductor) of the key encoder's trunk, with its compile time;
     - one batched VJP (``is_grads_batched``) for the critic's and the contrastive loss's encoder gradients against a
       backward pass each (the per-loss routing needs both gradients apart);
     - the target EMAs as one ``torch._foreach_lerp_`` against a ``lerp_`` per tensor.
     """
-    from sb3_robokoop import encoders
     from sb3_robokoop.robokoop.robokoop import soft_update
 
     th.set_num_threads(threads)
     batch_size = model.batch_size
-    fused_applies = encoders._fused_conv_relu_applies
+    key_encoder, encoder = model.policy.key_encoder, model.policy.encoder
+    modules_trunk = key_encoder.convs.forward
 
     def with_fusion(enabled: bool, fn):
         def run():
-            encoders._fused_conv_relu_applies = fused_applies if enabled else (lambda x: False)
+            key_encoder.convs.forward = functools.partial(fused_trunk, key_encoder.convs) if enabled else modules_trunk
             try:
                 fn()
             finally:
-                encoders._fused_conv_relu_applies = fused_applies
+                key_encoder.convs.forward = modules_trunk
         return run
 
-    key_encoder, encoder = model.policy.key_encoder, model.policy.encoder
     crop, channels = encoder.crop_size, model.observation_space.shape[0]
     keys = th.rand(208, channels, crop, crop).contiguous(memory_format=th.channels_last)
 
@@ -220,11 +240,11 @@ def step_routes(model, repeats: int, threads: int) -> dict:
             key_encoder.trunk(keys)
 
     out: dict = {"torch_threads": threads, "cpu": cpu_model_name(), "load_1min": os.getloadavg()[0]}
-    out["key-encoder trunk (208 crops)"] = _interleaved({"separate ReLUs (before)": with_fusion(False, key_pass),
+    out["key-encoder trunk (208 crops)"] = _interleaved({"modules (today)": with_fusion(False, key_pass),
                                                          "fused conv+ReLU": with_fusion(True, key_pass)}, 5 * repeats)
     step = lambda: model._gradient_step(batch_size)  # noqa: E731
-    out["gradient step"] = _interleaved({"separate ReLUs (before)": with_fusion(False, step),
-                                         "fused conv+ReLU": with_fusion(True, step)}, repeats)
+    out["gradient step"] = _interleaved({"modules (today)": with_fusion(False, step),
+                                         "key trunk fused conv+ReLU": with_fusion(True, step)}, repeats)
 
     start = time.perf_counter()
     compiled = th.compile(key_encoder.convs)
@@ -237,7 +257,7 @@ def step_routes(model, repeats: int, threads: int) -> dict:
             compiled(keys)
 
     out["torch.compile of the key trunk"] = {"compile_s": compile_seconds, **_interleaved(
-        {"eager, fused conv+ReLU": key_pass, "inductor": compiled_pass}, 5 * repeats)}
+        {"eager (today)": key_pass, "inductor": compiled_pass}, 5 * repeats)}
 
     queries = th.rand(batch_size, channels, crop, crop).contiguous(memory_format=th.channels_last)
     latents = encoder(queries)
