@@ -59,18 +59,47 @@ def _results(experiment: str) -> dict:
     return json.loads((ROOT / "benchmarks" / f"{experiment}_cartpole-swingup.json").read_text())["results"]
 
 
+#: The README's arms in backticks and the result-file arm each stands for.
+README_ARMS = {"robokoop": "robokoop", "contrastive": "contrastive", "sac": "sac",
+               "self_predictive=False": "strides-2211-n-step-3"}
+
+
+def _published(row: str) -> tuple:
+    """A published row's (mean, std) in experiments.py's tables, by the row's method and source cells."""
+    from zoo_scripts import experiments
+
+    method, source = row
+    tables = {"its paper": experiments.PUBLISHED_100K, "the RoboKoop paper": experiments.PAPER_100K}
+    key = f"{method} (its paper)" if source == "its paper" else f"{method} (paper)"
+    return tables[source]["cartpole-swingup"][key]
+
+
 def test_readme_results_agree_with_the_result_files():
-    """Every row of the README's results table that names an arm (`robokoop`, `contrastive`, `sac`) quotes its
-    JSON's seed count, mean and population std over seeds, as the report prints them."""
+    """Every row of the README's results table against its source: an arm's row quotes its JSON's seed count, mean and
+    population std over seeds, as the report prints them; the random-actions row the random-returns file; a published
+    row the figure experiments.py holds for that paper."""
+    readme = (ROOT / "README.md").read_text()
+    table = readme[readme.index("## Results at a glance"):].split("\n## ")[0]
+    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in table.splitlines()
+            if line.startswith("| ") and not line.startswith(("| observations", "| ---"))]
     experiment = {"pixels, CPU profile": "sample_efficiency", "states": "ladder"}
-    rows = re.findall(r"^\| (pixels, CPU profile|states) \| [^|]*\(`([\w-]+)`\) \| (\d+) \| ([\d.]+)(?: ± ([\d.]+))? \|",
-                      (ROOT / "README.md").read_text(), flags=re.M)
-    assert len(rows) == 5
-    for observations, arm, seeds, mean, std in rows:
-        row = _results(experiment[observations])[arm]
-        assert int(seeds) == len(row["seeds"]), arm
-        assert mean == f"{row['final_mean']:.1f}", (observations, arm)
-        assert (std or None) == (f"{row['final_std']:.1f}" if len(row["seeds"]) > 1 else None), (observations, arm)
+    checked = 0
+    for observations, arm, seeds, score, source in rows:
+        mean, _, std = score.partition(" ± ")
+        if source == "this package" and arm == "random actions":
+            random = json.loads((ROOT / "benchmarks" / "random_returns.json").read_text())[f"cartpole-swingup/{seeds.split()[0]}"]
+            assert mean == f"{random['mean']:.1f}" and not std
+        elif source == "this package":
+            name = README_ARMS[re.search(r"\(`([^`]+)`\)", arm).group(1)]
+            result = _results(experiment[observations])[name]
+            assert int(seeds) == len(result["seeds"]), arm
+            assert mean == f"{result['final_mean']:.1f}", (observations, arm)
+            assert (std or None) == (f"{result['final_std']:.1f}" if len(result["seeds"]) > 1 else None), (observations, arm)
+        else:
+            published_mean, published_std = _published((arm, source))
+            assert (float(mean), float(std)) == (published_mean, published_std), arm
+        checked += 1
+    assert checked == len(rows) == 10
 
 
 def test_benchmarks_summary_agrees_with_the_result_files():
@@ -94,3 +123,38 @@ def test_a_missing_precondition_skips_here_and_fails_under_ci(monkeypatch):
     monkeypatch.delenv("CI")
     with pytest.raises(pytest.skip.Exception, match="no server"):
         skip_unless_ci("no server")
+
+
+def _commits_masked(page: str) -> str:
+    """BENCHMARKS.md with the provenance table's "last commit" cells blanked: they name commits of the checkout."""
+    head, _, provenance = page.partition("## Provenance")
+    rows = [re.sub(r"^(\|[^|]*\|[^|]*\|)[^|]*\|", r"\1 <commit> |", line) if line.startswith("| ") else line
+            for line in provenance.splitlines()]
+    return head + "## Provenance" + "\n".join(rows)
+
+
+def test_benchmarks_md_is_what_the_report_builds_from_the_committed_results(tmp_path):
+    """`experiments.py report` rebuilt into a temporary folder gives the committed page, commit cells aside: a result
+    file changed without the page, or the page edited by hand, fails."""
+    from zoo_scripts.benchmarks_md import write_benchmarks_md
+
+    rebuilt = tmp_path / "BENCHMARKS.md"
+    write_benchmarks_md(rebuilt)
+    committed = (ROOT / "BENCHMARKS.md").read_text()
+    assert "## Provenance" in committed
+    assert _commits_masked(rebuilt.read_text()) == _commits_masked(committed)
+
+
+def test_a_score_averages_only_the_seeds_that_reached_the_budget():
+    """Two seeds at 100k and one stopped at 60k: the score is the two's mean ± population std (by hand: 675.0 ± 25.0),
+    the stopped seed shown apart with the steps it reached; with none at the budget, only the stopped ones."""
+    from zoo_scripts.benchmarks_md import _iqm, _score
+
+    def curve(steps, last):
+        return {"env_steps": [10_000, steps], "mean_return": [50.0, last]}
+
+    row = {"seeds": [0, 1, 2], "curves": [curve(100_000, 700.0), curve(100_000, 650.0), curve(60_000, 400.0)]}
+    assert _score(row, 100_000) == "675.0 ± 25.0; stopped: 400.0 at 60k"
+    assert _iqm(row, 100_000).startswith("675.0")
+    assert _score({"seeds": [2], "curves": [curve(60_000, 400.0)]}, 100_000) == "stopped: 400.0 at 60k"
+    assert _score({"seeds": [0], "curves": [curve(100_000, 700.0)]}, 100_000) == "700.0 (1 seed)"

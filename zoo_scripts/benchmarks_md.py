@@ -13,6 +13,8 @@ import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = ROOT / "benchmarks"
 
@@ -26,19 +28,14 @@ steps (after action repeat 8). "Curve mean" is the mean over a run's evaluations
 standard deviation (ddof 0).
 """
 
-#: Open questions, kept short and impersonal; the measurements behind them are in the sections below.
+#: Open questions, kept short and impersonal and free of figures: the measurements are in the sections they name.
 OPEN_QUESTIONS = """## Open questions
 
-- The default's 744.0 at 100k is 15 below DrQ's 759; without the SPR-form loss its curve mean trailed
-  contrastive-only's by 60.9 ± 61.6 (paired).
-- Why two of the default's 3 bf16 seeds stalled near 300 at 100k (fp32: 646.8-832.5) is not isolated; the CPU
-  profile trains in fp32.
-- With mu fixed at -0.2 the default's modes end on the unit circle (max |lambda| 0.993-0.997); earlier dense and
-  learnable-mu arms learned contracting ones.
-- Zen 1's 58.6-min `make train` predates the SPR-form loss's 1.03x step: about 60.4 now.
-- The paper's 864 at "100k" sits beside 150 000 train steps (agent steps in CURL-style code: 1.2M env steps). As
-  env steps it is 120 above the default's 744.0; as agent steps it lies past the long budget's 500k.
-- The fp32 long run dips past 150k while its training return rises
+- Why the default's bf16 seeds stalled where its fp32 seeds did not is not isolated; the CPU profile trains in fp32.
+- With mu fixed the default's modes end near the unit circle (Eigenspectrum); earlier dense and learnable-mu arms
+  learned contracting ones.
+- The paper's "100k" stands beside its table's train steps: Long budget sets the default beside both readings.
+- The fp32 long run dips mid-way while its training return rises
   ([reading a run](docs/diagnostics.md#signs-of-trouble)).
 """
 
@@ -85,10 +82,26 @@ def _results(name: str) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def _score(row: dict) -> str:
-    if len(row["seeds"]) > 1:
-        return f"{row['final_mean']:.1f} ± {row['final_std']:.1f}"
-    return f"{row['final_mean']:.1f} (1 seed)"
+def _finals(row: dict, budget: int) -> tuple[list[float], list[tuple[int, float]]]:
+    """Each seed's last evaluation: the returns of the seeds that reached ``budget``, and ``(env steps, return)`` of
+    those stopped short of it (or still training)."""
+    finished, stopped = [], []
+    for curve in row["curves"]:
+        steps, value = curve["env_steps"][-1], curve["mean_return"][-1]
+        (finished.append(value) if steps >= budget else stopped.append((steps, value)))
+    return finished, stopped
+
+
+def _score(row: dict, budget: int) -> str:
+    """Mean ± population std of the seeds that reached ``budget``; a seed stopped short of it is shown apart with the
+    steps it reached, never averaged in."""
+    finished, stopped = _finals(row, budget)
+    parts = []
+    if finished:
+        parts.append(f"{np.mean(finished):.1f} ± {np.std(finished):.1f}" if len(finished) > 1 else f"{finished[0]:.1f} (1 seed)")
+    if stopped:
+        parts.append("stopped: " + ", ".join(f"{value:.1f} at {steps // 1000}k" for steps, value in stopped))
+    return "; ".join(parts)
 
 
 def _reached(row: dict, budget: int, note: str = " (stopped or running)") -> str:
@@ -99,9 +112,15 @@ def _reached(row: dict, budget: int, note: str = " (stopped or running)") -> str
     return ", ".join(f"{s // 1000}k" for s in steps) + note
 
 
-def _iqm(row: dict) -> str:
-    low, high = row.get("final_iqm_ci95", [None, None])
-    return f"{row['final_iqm']:.1f}" + ("" if low is None else f" [{low:.1f}, {high:.1f}]")
+def _iqm(row: dict, budget: int) -> str:
+    """IQM with its 95% bootstrap interval over the seeds that reached ``budget`` (empty if none has)."""
+    from zoo_scripts.experiments import iqm_with_interval
+
+    finished, _ = _finals(row, budget)
+    if not finished:
+        return ""
+    point, low, high = iqm_with_interval(finished)
+    return f"{point:.1f}" + ("" if low is None else f" [{low:.1f}, {high:.1f}]")
 
 
 #: Why runs on the two EPYC generations are pooled: the same float32 AVX2 arithmetic, checked on one run.
@@ -149,7 +168,8 @@ def summary_section(pixels: dict | None, ladder: dict | None) -> str:
         for variant in CURRENT_ARMS[experiment]:
             row = data["results"].get(variant)
             if row:
-                lines.append(f"| {label} | {variant} | {len(row['seeds'])} | {_score(row)} | {_iqm(row)} | {row['curve_mean']:.1f} |")
+                lines.append(f"| {label} | {variant} | {len(row['seeds'])} | {_score(row, data['env_steps'])} | "
+                             f"{_iqm(row, data['env_steps'])} | {row['curve_mean']:.1f} |")
         lines.append(f"| {label} | random actions | | {data['random_return']['mean']:.1f} | | |")
     if pixels:
         for peer, (mean, std) in pixels.get("published", {}).items():
@@ -171,7 +191,7 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
     for variant in current:
         row = data["results"][variant]
         per_seed = ", ".join(f"{c['mean_return'][-1]:.0f}" for c in row["curves"])
-        lines.append(f"| **{variant}** | {len(row['seeds'])} | {_reached(row, budget)} | {_score(row)} | {_iqm(row)} | "
+        lines.append(f"| **{variant}** | {len(row['seeds'])} | {_reached(row, budget)} | {_score(row, budget)} | {_iqm(row, budget)} | "
                      f"{row['curve_mean']:.1f} | {per_seed} |")
     lines.append(f"| random actions | | | {data['random_return']['mean']:.1f} ± {data['random_return']['std']:.1f} | | | |")
     for label, (mean, std) in {**data["paper"], **data.get("published", {})}.items():
@@ -192,7 +212,7 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
             if pins := describe_pins(variant, data["profile"]):
                 change += f" [{pin_marks.setdefault(pins, chr(ord('a') + len(pin_marks)))}]"
             lines.append(f"| {variant} | {change} | {len(row['seeds'])} | {_reached(row, budget, note='')} | "
-                         f"{_score(row)} | {row['curve_mean']:.1f} |")
+                         f"{_score(row, budget)} | {row['curve_mean']:.1f} |")
         if pin_marks:
             lines += ["", "Run under an earlier default of the profile, which it keeps: "
                       + "; ".join(f"[{mark}] {pins}" for pins, mark in pin_marks.items()) + "."]
@@ -437,7 +457,7 @@ def other_tasks_section() -> str:
         for arm in (a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]):
             row = data["results"][arm]
             rows.append(f"| {task} | {arm} | {len(row['seeds'])} | {_reached(row, data['env_steps'], ' (running)')} | "
-                        f"{_score(row)} | {row['curve_mean']:.1f} | {published} |")
+                        f"{_score(row, data['env_steps'])} | {row['curve_mean']:.1f} | {published} |")
             published = ""  # once per task
     if not rows:
         return ""
@@ -446,7 +466,8 @@ def other_tasks_section() -> str:
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
 
 
-def write_benchmarks_md() -> None:
+def write_benchmarks_md(out: Path = ROOT / "BENCHMARKS.md") -> None:
+    """Build the page from the committed result files and write it to ``out``."""
     from zoo_scripts.experiments import report_commands
 
     experiments = {name: data for name in ("sample_efficiency", "ladder", "init_ablation") if (data := _results(name))}
@@ -458,7 +479,7 @@ def write_benchmarks_md() -> None:
     parts += [other_tasks_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
               provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]
-    (ROOT / "BENCHMARKS.md").write_text("\n".join(part for part in parts if part))
+    out.write_text("\n".join(part for part in parts if part))
 
 
 if __name__ == "__main__":
