@@ -11,7 +11,7 @@ CHECKPOINT_DIR ?= checkpoints/$(ENV_ID)
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test lint system-libs test-services
+.PHONY: setup train test test-slow lint system-libs test-services
 
 setup: system-libs $(STAMP)
 
@@ -53,3 +53,7 @@ test-services:
 
 test: lint test-services
 	$(VENV)/bin/python -m pytest -q
+
+# The slow checks only (pixel learning checks, stress): tens of minutes on a 2-core CPU.
+test-slow: setup
+	$(VENV)/bin/python -m pytest -q -m slow

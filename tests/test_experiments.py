@@ -18,8 +18,8 @@ from tests.helpers import episode_returns  # noqa: E402
 from zoo_scripts import experiments  # noqa: E402
 
 
-@pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "sac", "init-constant-random", "robokoop-shared",
-                                     "robokoop-joint"])
+@pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "spr-mlp", "sac", "init-constant-random",
+                                     "robokoop-shared", "robokoop-joint"])
 def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp_path, variant):
     algo, path = experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)
     entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-v0"]
@@ -37,7 +37,8 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
                 "init-constant-random": {"mu_init": "constant", "omega_init": "random", "actor_features": "shared",
                                          "encoder_updates": "joint"},
                 "robokoop-shared": {"actor_features": "shared", "encoder_updates": "joint"},
-                "robokoop-joint": {"encoder_updates": "joint"}}.get(variant, {})
+                "robokoop-joint": {"encoder_updates": "joint"},
+                "spr-mlp": {"controller": "mlp", "dynamics": "mlp"}}.get(variant, {})
     assert {k: policy_kwargs[k] for k in expected} == expected
     base_kwargs = eval(base["policy_kwargs"], {"dict": dict})
     if variant in ("init-constant-random", "robokoop-shared", "robokoop-joint"):  # run while the latent was 256 reals

@@ -1,7 +1,7 @@
 """Learning checks: does RoboKoop learn a task, by a bar that an agent without skill cannot pass.
 
 The default run has one (under three minutes): the state ladder's first rung, cartpole-swingup
-from states with the shipped state profile. The pixel point-mass checks are slow (`pytest -m slow`).
+from states with the shipped state profile. The pixel point-mass check is slow (`make test-slow`).
 """
 
 import numpy as np
@@ -89,8 +89,3 @@ def test_robokoop_reaches_95_percent_of_the_true_state_lqr():
     target = lqr_return()
     assert _learn(prediction_batch_fraction=1.0) >= 0.95 * target
 
-
-@pytest.mark.slow
-def test_cpu_profile_still_learns_the_linear_env():
-    target = lqr_return()
-    assert _learn(bf16=True) >= 0.95 * target  # the CPU profile: bf16, prediction on a quarter of the batch

@@ -104,6 +104,8 @@ VARIANTS = {
     "robokoop": {},
     "dense": {"policy": {"dynamics": "dense"}},
     "contrastive": {"policy": {"controller": "mlp", "self_predictive": False}, "callback": {"prediction_coef": 0.0}},
+    # the same SPR-form self-prediction without Koopman dynamics or LQR: an MLP actor and SPR's kind of MLP transition
+    "spr-mlp": {"policy": {"controller": "mlp", "dynamics": "mlp"}},
 }
 #: Runs of the comparison arms made while the CPU profile's latent was 256 reals (see CPU_LATENT_256).
 LATENT_256_VARIANTS = {"contrastive-latent-256": VARIANTS["contrastive"]}

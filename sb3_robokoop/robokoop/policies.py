@@ -49,10 +49,11 @@ from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlp
 from sb3_robokoop.initialisation import WEIGHT_INITS, orthogonal_init_
 from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 from sb3_robokoop.self_predictive import SelfPredictiveHead
+from sb3_robokoop.transition import MlpTransition
 from sb3_robokoop.validation import check_int
 
 LOG_STD_BOUNDS = (-10.0, 2.0)
-DYNAMICS = ("spectral", "dense")
+DYNAMICS = ("spectral", "dense", "mlp")
 CONTROLLERS = ("lqr", "mlp")
 EXPLORATION_STDS = ("constant", "latent")
 ACTOR_FEATURES = ("shared", "own_head", "latent_head")
@@ -241,7 +242,9 @@ class RoboKoopPolicy(SACPolicy):
     :param features_extractor_kwargs: encoder options, e.g. ``features_dim`` (2n, default 256 =
         128 complex modes), ``crop_size`` (84), ``frame_stack`` (3), ``num_layers`` (4),
         ``num_filters`` (32), ``channels_last``, ``conv_strides`` (2, then 1s).
-    :param dynamics: ``"spectral"`` (RoboKoop) or ``"dense"`` (To-KPM-like dense A, B).
+    :param dynamics: ``"spectral"`` (RoboKoop), ``"dense"`` (To-KPM-like dense A, B) or ``"mlp"`` (SPR's kind of
+        nonlinear transition, ``sb3_robokoop.transition``; needs ``controller="mlp"``: it has no linear system for
+        the LQR).
     :param mu_init: ``"constant"`` or ``"learnable"`` real parts (spectral only).
     :param omega_init: ``"increasing"`` or ``"random"`` frequencies (spectral only).
     :param dt_init: initial zero-order-hold step (default 1/n).
@@ -358,6 +361,9 @@ class RoboKoopPolicy(SACPolicy):
         if actor_head_arch and actor_features == "shared":
             raise ValueError("actor_head_arch needs an actor head (actor_features 'own_head' or 'latent_head'); with "
                              f"actor_features='shared' there is no head to give hidden layers, got {actor_head_arch}")
+        if dynamics == "mlp" and controller != "mlp":
+            raise ValueError(f"dynamics='mlp' needs controller='mlp': the LQR needs linear dynamics (spectral or dense), "
+                             f"got controller={controller!r}")
         if self_predictive_head and not self_predictive:
             raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
         if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
@@ -391,6 +397,8 @@ class RoboKoopPolicy(SACPolicy):
         opts = self.koopman_options
         if opts["dynamics"] == "dense":
             return DenseKoopman(n_modes, action_dim)
+        if opts["dynamics"] == "mlp":
+            return MlpTransition(n_modes, action_dim)
         return SpectralKoopman(n_modes, action_dim, mu_init=opts["mu_init"], omega_init=opts["omega_init"],
                                dt_init=opts["dt_init"], dt_range=opts["dt_range"], control=opts["control"])
 

@@ -710,6 +710,9 @@ class RoboKoop(SAC):
 
     def closed_loop_spectral_radius(self) -> float:
         """Largest |eigenvalue| of A - B K for the current dynamics, costs and goal."""
+        if not hasattr(self.policy.actor.dynamics, "linear_system"):
+            raise ValueError("closed_loop_spectral_radius needs linear latent dynamics (dynamics 'spectral' or 'dense'), "
+                             f"got dynamics={self.policy.koopman_options['dynamics']!r}")
         a, b, gain = self.policy.actor.closed_loop()
         return float(np.abs(np.linalg.eigvals((a - b @ gain).double().cpu().numpy())).max())
 
@@ -724,7 +727,7 @@ class RoboKoop(SAC):
         lqr = self.policy.actor.lqr
         self.logger.record("koopman/q_mean", lqr.q.mean().item())
         self.logger.record("koopman/r_mean", lqr.r.mean().item())
-        if self._n_updates % self.diagnostics_interval < max(1, self.gradient_steps):
+        if self._n_updates % self.diagnostics_interval < max(1, self.gradient_steps) and hasattr(dynamics, "linear_system"):
             radius = self.closed_loop_spectral_radius()
             if not np.isfinite(radius):
                 warnings.warn(f"closed-loop spectral radius is not finite at update {self._n_updates}")
