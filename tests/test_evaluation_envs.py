@@ -48,7 +48,7 @@ def test_each_level_wraps_the_env_in_its_perturbation_and_level_0_in_none(kind, 
 def test_level_0_frames_are_the_training_frames_of_the_run():
     """The robustness env at level 0 draws the frames the run trained on (its env_kwargs: the CPU profile's 1024 px
     shadow map), seed for seed, as the zoo builds its training env; dm-control's default shadow map draws others."""
-    env_kwargs = experiments.run_env_kwargs("sample_efficiency", "robokoop", "cartpole-swingup", "cpu")
+    env_kwargs = experiments.run_env_kwargs("robokoop", "cartpole-swingup", "cpu")
     assert env_kwargs.get("shadow_size") == 1024
     size = env_kwargs["height"]
     training = VecFrameStack(make_vec_env("RoboKoop/cartpole-swingup-v0", n_envs=1, seed=7, env_kwargs=env_kwargs), 3)

@@ -419,14 +419,15 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     assert json.loads((tmp_path / "sample_efficiency_cartpole-swingup.json").read_text())["paper"]["RoboKoop (paper)"] == [864, 4.2]
     experiments.main(["report"])
     report = (tmp_path / "BENCHMARKS.md").read_text()
-    # arm, seeds, reached, final, IQM, curve mean (3.0 at 10k and 20k env steps), per seed
-    assert "| **init-learnable-random** | 1 | 20k (stopped or running) | 3.0 (1 seed) | 3.0 | 3.0 | 3 |" in report
+    # arm, seeds, reached, final (a seed short of the budget shown apart, no IQM of it), curve mean (3.0 at 10k and 20k
+    # env steps), per seed
+    assert "| **init-learnable-random** | 1 | 20k (stopped or running) | stopped: 3.0 at 20k |  | 3.0 | 3 |" in report
     assert "| init-constant-increasing (paper) | (published) | | 874 | | | |" in report
     assert "| RoboKoop (paper) | (published) | | 864 ± 4.2 | | | |" in report
     assert "| DrQ (its paper) | (published) | | 759 ± 92 | | | |" in report
     assert f"| random actions | | | {random['mean']:.1f} ± {random['std']:.1f} | | | |" in report
     # the run standing for the robokoop arm is its row, not again an ablation under its own name
-    assert "| **robokoop** | 1 | 20k (stopped or running) | 5.0 (1 seed) | 5.0 | 5.0 | 5 |" in report
+    assert "| **robokoop** | 1 | 20k (stopped or running) | stopped: 5.0 at 20k |  | 5.0 | 5 |" in report
     ablation_rows = [line.split(" | ")[0] for line in report.splitlines() if line.startswith("| ")]
     assert "| robokoop-shared" in ablation_rows and f"| {default_run}" not in ablation_rows
 

@@ -82,8 +82,8 @@ from sb3_robokoop.koopman import DenseKoopman, SpectralKoopman
 from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
 from sb3_robokoop.robokoop.robokoop import soft_update
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import step_budget_report
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from zoo_scripts import step_budget_report
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
 #: The CPU profile's step as it trains: float32, channels_last convolutions (``--precision`` times bf16 beside it).

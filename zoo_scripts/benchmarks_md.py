@@ -466,8 +466,8 @@ def other_tasks_section() -> str:
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
 
 
-def write_benchmarks_md(out: Path = ROOT / "BENCHMARKS.md") -> None:
-    """Build the page from the committed result files and write it to ``out``."""
+def write_benchmarks_md(out: Path | None = None) -> None:
+    """Build the page from the committed result files and write it to ``out`` (default: the repository's BENCHMARKS.md)."""
     from zoo_scripts.experiments import report_commands
 
     experiments = {name: data for name in ("sample_efficiency", "ladder", "init_ablation") if (data := _results(name))}
@@ -479,7 +479,7 @@ def write_benchmarks_md(out: Path = ROOT / "BENCHMARKS.md") -> None:
     parts += [other_tasks_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
               provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]
-    out.write_text("\n".join(part for part in parts if part))
+    (ROOT / "BENCHMARKS.md" if out is None else out).write_text("\n".join(part for part in parts if part))
 
 
 if __name__ == "__main__":

@@ -796,10 +796,13 @@ def perturbed_env(task: str, kind: str, level, size: int, seed: int, env_kwargs:
     return VecFrameStack(make_vec_env(lambda: make_dmc(task, **frames), n_envs=1, seed=seed, wrapper_class=wrap), 3)
 
 
-def run_env_kwargs(experiment: str, variant: str, task: str, profile: str) -> dict:
+def run_env_kwargs(variant: str, task: str, profile: str) -> dict:
     """The ``env_kwargs`` a variant's runs train with (its YAML entry), for evaluation on the frames it learned from."""
-    _, config = variant_config(variant, task, profile, experiment_runs(experiment, task, profile) / "configs")
-    return _load_entry(config, task, profile).get("env_kwargs", {})
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:  # the entry as variant_config writes it, without touching the runs
+        _, config = variant_config(variant, task, profile, Path(folder))
+        return _load_entry(config, task, profile).get("env_kwargs", {})
 
 
 #: The robustness protocol's frames: drawn with each run's own ``env_kwargs`` (results without this mark were drawn
@@ -838,7 +841,7 @@ def cmd_robustness(args) -> None:
                 continue
             model = load_trained(variant, path)
             size = model.observation_space.shape[-1]
-            env_kwargs = run_env_kwargs(experiment, variant, args.env, args.profile)
+            env_kwargs = run_env_kwargs(variant, args.env, args.profile)
             scores = {}
             for kind, levels in PERTURBATIONS.items():
                 scores[kind] = []
