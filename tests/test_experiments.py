@@ -428,8 +428,10 @@ def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(
     assert f"| random actions | | | {random['mean']:.1f} ± {random['std']:.1f} | | | |" in report
     # the run standing for the robokoop arm is its row, not again an ablation under its own name
     assert "| **robokoop** | 1 | 20k (stopped or running) | stopped: 5.0 at 20k |  | 5.0 | 5 |" in report
-    ablation_rows = [line.split(" | ")[0] for line in report.splitlines() if line.startswith("| ")]
+    archive = (tmp_path / benchmarks_md.ARCHIVE_PAGE).read_text()  # the ablations live on the archive page
+    ablation_rows = [line.split(" | ")[0] for line in archive.splitlines() if line.startswith("| ")]
     assert "| robokoop-shared" in ablation_rows and f"| {default_run}" not in ablation_rows
+    assert "| robokoop-shared" not in report and "(docs/benchmarks_archive.md#sample-efficiency-cartpole-swingup)" in report
 
 
 def test_the_provenance_table_names_a_torch_version_every_run_shares_once(tmp_path, monkeypatch):

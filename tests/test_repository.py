@@ -134,15 +134,16 @@ def _commits_masked(page: str) -> str:
 
 
 def test_benchmarks_md_is_what_the_report_builds_from_the_committed_results(tmp_path):
-    """`experiments.py report` rebuilt into a temporary folder gives the committed page, commit cells aside: a result
-    file changed without the page, or the page edited by hand, fails."""
-    from zoo_scripts.benchmarks_md import write_benchmarks_md
+    """`experiments.py report` rebuilt into a temporary folder gives the committed page, commit cells aside, and the
+    committed archive page: a result file changed without the pages, or a page edited by hand, fails."""
+    from zoo_scripts.benchmarks_md import ARCHIVE_PAGE, write_benchmarks_md
 
     rebuilt = tmp_path / "BENCHMARKS.md"
     write_benchmarks_md(rebuilt)
     committed = (ROOT / "BENCHMARKS.md").read_text()
     assert "## Provenance" in committed
     assert _commits_masked(rebuilt.read_text()) == _commits_masked(committed)
+    assert (tmp_path / ARCHIVE_PAGE).read_text() == (ROOT / ARCHIVE_PAGE).read_text()
 
 
 def test_a_score_averages_only_the_seeds_that_reached_the_budget():

@@ -177,7 +177,9 @@ def summary_section(pixels: dict | None, ladder: dict | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
+def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple[str, str]:
+    """The experiment's current arms for BENCHMARKS.md, and its ablations and superseded variants for the archive page
+    (empty where it has none)."""
     from zoo_scripts.experiments import CURRENT_ARMS, describe_pins, describe_variant
 
     budget = data["env_steps"]
@@ -202,26 +204,45 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> str:
     png = BENCH / f"{name}_{data['task']}.png"
     if png.exists():
         lines += ["", f"![{name}](benchmarks/{png.name})"]
+    title = lines[0]
+    archive = []
     if others:
-        lines += ["", "Ablations and superseded variants (each one change from the default of its time):", "",
-                  "| variant | change | seeds | reached | return at the end | curve mean |", "| --- | --- | --- | --- | --- | --- |"]
+        lines += ["", f"Its ablations and superseded variants: [archive]({ARCHIVE_PAGE}#{_anchor(title)})."]
+        archive = [title, "", "Each one change from the default of its time:", "",
+                   "| variant | change | seeds | reached | return at the end | curve mean |", "| --- | --- | --- | --- | --- | --- |"]
         pin_marks: dict[str, str] = {}  # the earlier defaults kept, each under one mark: [a], [b], ...
         for variant in others:
             row = data["results"][variant]
             change = describe_variant(variant, data["profile"], data["task"])
             if pins := describe_pins(variant, data["profile"]):
                 change += f" [{pin_marks.setdefault(pins, chr(ord('a') + len(pin_marks)))}]"
-            lines.append(f"| {variant} | {change} | {len(row['seeds'])} | {_reached(row, budget, note='')} | "
-                         f"{_score(row, budget)} | {row['curve_mean']:.1f} |")
+            archive.append(f"| {variant} | {change} | {len(row['seeds'])} | {_reached(row, budget, note='')} | "
+                           f"{_score(row, budget)} | {row['curve_mean']:.1f} |")
         if pin_marks:
-            lines += ["", "Run under an earlier default of the profile, which it keeps: "
-                      + "; ".join(f"[{mark}] {pins}" for pins, mark in pin_marks.items()) + "."]
+            archive += ["", "Run under an earlier default of the profile, which it keeps: "
+                        + "; ".join(f"[{mark}] {pins}" for pins, mark in pin_marks.items()) + "."]
         if any(min(data["results"][v]["final_env_steps"]) < budget for v in others):
-            lines += ["", f"A seed short of {budget // 1000}k was stopped by the budget rule or is still training."]
+            archive += ["", f"A seed short of {budget // 1000}k was stopped by the budget rule or is still training."]
         ablations = BENCH / f"{name}_ablations_{data['task']}.png"
         if ablations.exists():
-            lines += ["", f"![{name} ablations](benchmarks/{ablations.name})"]
-    return "\n".join(lines) + "\n"
+            archive += ["", f"![{name} ablations](../benchmarks/{ablations.name})"]
+    return "\n".join(lines) + "\n", "\n".join(archive) + "\n" if archive else ""
+
+
+#: The generated page of the ablations and superseded variants, beside BENCHMARKS.md's current results.
+ARCHIVE_PAGE = "docs/benchmarks_archive.md"
+ARCHIVE_HEADER = """# Benchmarks archive: ablations and superseded variants
+
+The runs behind the choices of the defaults, read from the same committed result files as
+[BENCHMARKS.md](../BENCHMARKS.md) and rebuilt with it by `python zoo_scripts/experiments.py report`. A score
+averages only the seeds that reached the budget; a seed stopped short of it is shown apart.
+"""
+
+
+def _anchor(title: str) -> str:
+    """GitHub's anchor of a markdown heading: lower case, punctuation dropped, spaces as hyphens."""
+    text = title.lstrip("#").strip().lower()
+    return "".join(c for c in text if c.isalnum() or c in " -_").replace(" ", "-")
 
 
 def compute_section() -> str:
@@ -467,7 +488,8 @@ def other_tasks_section() -> str:
 
 
 def write_benchmarks_md(out: Path | None = None) -> None:
-    """Build the page from the committed result files and write it to ``out`` (default: the repository's BENCHMARKS.md)."""
+    """Build the page from the committed result files and write it to ``out`` (default: the repository's BENCHMARKS.md),
+    and the archive page of ablations to ``ARCHIVE_PAGE`` beside it."""
     from zoo_scripts.experiments import report_commands
 
     experiments = {name: data for name in ("sample_efficiency", "ladder", "init_ablation") if (data := _results(name))}
@@ -475,11 +497,16 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     long_budget = _results("long_budget")
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder, long_budget)]
     commands = report_commands()
-    parts += [experiment_section(name, data, commands) for name, data in experiments.items()]
+    sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
+    parts += [current for current, _ in sections]
     parts += [other_tasks_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
               provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]
-    (ROOT / "BENCHMARKS.md" if out is None else out).write_text("\n".join(part for part in parts if part))
+    page = ROOT / "BENCHMARKS.md" if out is None else out
+    page.write_text("\n".join(part for part in parts if part))
+    archive = page.parent / ARCHIVE_PAGE
+    archive.parent.mkdir(parents=True, exist_ok=True)
+    archive.write_text("\n".join([ARCHIVE_HEADER, *(part for _, part in sections if part)]))
 
 
 if __name__ == "__main__":
