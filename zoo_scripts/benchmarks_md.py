@@ -487,6 +487,40 @@ def other_tasks_section() -> str:
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
 
 
+def aggregate_section() -> str:
+    """RoboKoop against contrastive-only over the tasks with results, normalised by DrQ's 100k figures
+    (``zoo_scripts.aggregate``)."""
+    from zoo_scripts import aggregate
+    from zoo_scripts.experiments import PUBLISHED_100K
+
+    results = aggregate.task_results(BENCH)
+    if not results:
+        return ""
+    out = aggregate.aggregate(results)
+    lines = ["## Across tasks (`python zoo_scripts/experiments.py report`)", ""]
+    if out["tasks"]:
+        lines += ["Returns at the budget divided by DrQ's published 100k figure per task (1.0 = DrQ's level) on "
+                  f"{', '.join(out['tasks'])}, {out['runs_per_task']} run(s) of each task and arm; rliable's IQM and mean "
+                  "with 95% stratified-bootstrap intervals.", "",
+                  "| arm | IQM [95% CI] | mean [95% CI] |", "| --- | --- | --- |"]
+        for arm in aggregate.ARMS:
+            row = out[arm]
+            lines.append(f"| {arm} | {row['iqm']:.2f} [{row['iqm_ci95'][0]:.2f}, {row['iqm_ci95'][1]:.2f}] | "
+                         f"{row['mean']:.2f} [{row['mean_ci95'][0]:.2f}, {row['mean_ci95'][1]:.2f}] |")
+        low, high = out["probability_of_improvement_ci95"]
+        lines += ["", f"Probability that robokoop improves on contrastive-only: {out['probability_of_improvement']:.2f} "
+                  f"[{low:.2f}, {high:.2f}].", ""]
+    else:
+        lines += ["No task has both arms at the budget yet.", ""]
+    lines += ["| task | seeds of both arms at the budget | curve mean, robokoop - contrastive (paired, ± s.e.) | DrQ at 100k |",
+              "| --- | --- | --- | --- |"]
+    for task, row in out["per_task"].items():
+        difference = "" if not row["seeds"] else f"{row['curve_mean_difference']:+.1f}" + (
+            "" if row["standard_error"] is None else f" ± {row['standard_error']:.1f}")
+        lines.append(f"| {task} | {len(row['seeds'])} | {difference} | {PUBLISHED_100K[task][aggregate.NORMALISER][0]} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_benchmarks_md(out: Path | None = None) -> None:
     """Build the page from the committed result files and write it to ``out`` (default: the repository's BENCHMARKS.md),
     and the archive page of ablations to ``ARCHIVE_PAGE`` beside it."""
@@ -499,7 +533,7 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     commands = report_commands()
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
     parts += [current for current, _ in sections]
-    parts += [other_tasks_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
+    parts += [other_tasks_section(), aggregate_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
               provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]
     page = ROOT / "BENCHMARKS.md" if out is None else out
