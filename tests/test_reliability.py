@@ -240,10 +240,12 @@ def test_envs_without_snapshots_resume_at_a_fresh_episode(tmp_path):
 #: A NaN in each place only training reads, and the loss whose check stops the step. The temperature enters
 #: the critic target (alpha log pi), so the critic's check, the first before any optimiser step, catches it.
 POISONS = {
-    "critic Q network": (lambda m: next(m.policy.critic.q_networks[0].parameters()), "critic_loss"),
-    "critic target network": (lambda m: next(m.policy.critic_target.q_networks[1].parameters()), "critic_loss"),
-    "contrastive W": (lambda m: m.policy.contrastive.W, "contrastive_loss"),
-    "temperature": (lambda m: m.log_ent_coef, "critic_loss"),
+    "critic Q network": (lambda m: next(m.policy.critic.q_networks[0].parameters()), "critic_loss", {}),
+    "critic target network": (lambda m: next(m.policy.critic_target.q_networks[1].parameters()), "critic_loss", {}),
+    "contrastive W": (lambda m: m.policy.contrastive.W, "contrastive_loss", {}),
+    "temperature": (lambda m: m.log_ent_coef, "critic_loss", {}),
+    # the CPU profile's SPR-form loss: only it reads its projection, and its own Adam must not move either
+    "SPR projection": (lambda m: m.policy.self_predictive.projection.weight, "self_predictive_loss", CPU_DEFAULT),
 }
 
 
@@ -258,10 +260,10 @@ def _all_state(model):
 def test_non_finite_loss_through_learn_stops_before_any_update_and_keeps_checkpoints(tmp_path, where):
     """Through learn() with the checkpoint callback: the error names the loss, no parameter or optimiser state moved
     (NaN compared as NaN), and the last checkpoint is the one written before."""
-    model = small_model()
+    target, loss, kwargs = POISONS[where]
+    model = small_model(**kwargs)
     model.learn(60, callback=AtomicCheckpointCallback(60, str(tmp_path)))
     checkpoint = (tmp_path / "step_60.zip").read_bytes()
-    target, loss = POISONS[where]
     with th.no_grad():
         target(model).fill_(float("nan"))
     before = _all_state(model)
@@ -272,25 +274,6 @@ def test_non_finite_loss_through_learn_stops_before_any_update_and_keeps_checkpo
     assert all(th.equal(a.nan_to_num(7.0), b.nan_to_num(7.0)) for a, b in zip(after, before))
     assert (tmp_path / "step_60.zip").read_bytes() == checkpoint
     assert json.loads((tmp_path / "latest.json").read_text())["num_timesteps"] == 60
-
-
-def test_a_non_finite_spr_projection_stops_before_any_update_and_keeps_checkpoints(tmp_path):
-    """The CPU profile's SPR-form loss: a NaN in its projection, which only that loss reads, stops the step with an
-    error naming self_predictive_loss; no parameter or optimiser state moved, its own Adam's included, and the last
-    checkpoint is the one written before."""
-    model = small_model(**CPU_DEFAULT)
-    model.learn(60, callback=AtomicCheckpointCallback(60, str(tmp_path)))
-    checkpoint = (tmp_path / "step_60.zip").read_bytes()
-    with th.no_grad():
-        model.policy.self_predictive.projection.weight.fill_(float("nan"))
-    before = _all_state(model)
-    assert model.policy.self_predictive_optimizer in _optimizers(model)
-    with pytest.raises(FloatingPointError, match=r"self_predictive_loss became non-finite .* at gradient step"):
-        model.learn(60, reset_num_timesteps=False, callback=AtomicCheckpointCallback(1, str(tmp_path)))
-    after = _all_state(model)
-    assert len(after) == len(before)
-    assert all(th.equal(a.nan_to_num(7.0), b.nan_to_num(7.0)) for a, b in zip(after, before))
-    assert (tmp_path / "step_60.zip").read_bytes() == checkpoint
 
 
 def test_a_non_finite_prediction_loss_stops_before_any_update(tmp_path, monkeypatch):

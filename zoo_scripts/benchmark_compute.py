@@ -84,6 +84,7 @@ from sb3_robokoop.robokoop.robokoop import soft_update
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from zoo_scripts import step_budget_report
+from zoo_scripts.timing import interleaved_medians, median_time
 
 OUT = Path(__file__).resolve().parent.parent / "benchmarks"
 #: The CPU profile's step as it trains: float32, channels_last convolutions (``--precision`` times bf16 beside it).
@@ -96,17 +97,6 @@ CONFIGS = {
     CPU_PROFILE: dict(size=72, crop=64, batch=64, bf16=False, channels_last=True, fraction=0.25, features=64,
                       strides=(2, 2, 1, 1), n_step=3, policy=dict(self_predictive=True)),
 }
-
-
-def median_time(fn, repeats: int, warmup: int = 2) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def training_env(seed: int = 0):
@@ -182,19 +172,6 @@ def curl_style_step(model: RoboKoop, batch_size: int) -> None:
     soft_update(policy.encoder.parameters(), policy.key_encoder.parameters(), model.encoder_tau)
 
 
-def _interleaved_medians(candidates: dict, repeats: int) -> dict[str, float]:
-    """Median seconds of each callable, run in turn ``repeats`` times (after one warm-up round each); a callable
-    that returns a float has timed itself (its set-up left out)."""
-    times: dict[str, list[float]] = {name: [] for name in candidates}
-    for round_ in range(repeats + 1):
-        for name, fn in candidates.items():
-            start = time.perf_counter()
-            timed = fn()
-            if round_:
-                times[name].append(timed if isinstance(timed, float) else time.perf_counter() - start)
-    return {name: float(np.median(values)) for name, values in times.items()}
-
-
 def bench_step_parts(repeats: int) -> dict:
     """Each replaced part of the CPU profile's agent step against the form it replaced (medians, interleaved)."""
     th.manual_seed(0)
@@ -202,7 +179,7 @@ def bench_step_parts(repeats: int) -> dict:
     policy = model.policy
     pairs = [(policy.critic.q_parameters(), policy.critic_target.q_parameters(), model.tau),
              (list(policy.encoder.parameters()), list(policy.key_encoder.parameters()), model.encoder_tau)]
-    ema = _interleaved_medians({
+    ema = interleaved_medians({
         "SB3 polyak_update": lambda: [polyak_update(*pair) for pair in pairs],
         "soft_update (lerp_)": lambda: [soft_update(*pair) for pair in pairs],
     }, repeats)
@@ -221,14 +198,14 @@ def bench_step_parts(repeats: int) -> dict:
         finally:
             th.Tensor.backward = backward
 
-    actor = _interleaved_medians({"backward to every leaf": lambda: actor_update(True),
+    actor = interleaved_medians({"backward to every leaf": lambda: actor_update(True),
                                   "backward to the actor's parameters": lambda: actor_update(False)}, repeats)
 
     envs = {name: DMCPixels("cartpole", "swingup", height=72, width=72, action_repeat=8, shadow_size=size)
             for name, size in (("shadow map 2048 (dm-control's)", None), ("shadow_size=1024", 1024))}
     for env in envs.values():
         env.reset(seed=0)
-    render = _interleaved_medians({name: env._render_frame for name, env in envs.items()}, 10 * repeats)
+    render = interleaved_medians({name: env._render_frame for name, env in envs.items()}, 10 * repeats)
 
     result = {"cpu": cpu_model_name(), "native_bf16": cpu_has_native_bf16()[0], "torch_threads": th.get_num_threads(),
               "date": str(date.today()), "repeats": repeats,
@@ -252,7 +229,7 @@ def bench_render(repeats: int) -> dict:
         env.step(np.array([0.5]))
         if not np.array_equal(env.physics.render(size, size, camera_id=0), env._draw()):
             raise RuntimeError("the env's camera and physics.render drew different frames")
-        times = _interleaved_medians({"physics.render (a camera per call)": functools.partial(env.physics.render, size, size, camera_id=0),
+        times = interleaved_medians({"physics.render (a camera per call)": functools.partial(env.physics.render, size, size, camera_id=0),
                                       "DMCPixels (one camera)": env._draw}, 10 * repeats)
         before, after = times.values()
         rows[label] = {**times, "ratio": after / before, "saved_ms": 1e3 * (before - after)}
@@ -276,7 +253,7 @@ def bench_relu(repeats: int) -> dict:
         model.train(gradient_steps=1, batch_size=model.batch_size)
         return time.perf_counter() - start
 
-    times = _interleaved_medians({"ReLU out of place": lambda: step(False), "ReLU in place (default)": lambda: step(True)}, repeats)
+    times = interleaved_medians({"ReLU out of place": lambda: step(False), "ReLU in place (default)": lambda: step(True)}, repeats)
     return {**_against_default(times, repeats), "date": str(date.today())}
 
 
@@ -344,7 +321,7 @@ def bench_precision(repeats: int) -> dict:
             cfg = dict(profile, bf16=bf16, channels_last=channels_last)
             models[f"{'bf16' if bf16 else 'fp32'}, channels_last {'on' if channels_last else 'off'}"] = robokoop_model(cfg)
     # interleaved, so load on a shared machine falls on every setting alike
-    steps = _interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"]) for name, model in models.items()},
+    steps = interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"]) for name, model in models.items()},
                                  repeats)
     return {**_step_report(steps, repeats, date=str(date.today())), "fastest": min(steps, key=steps.get)}
 
@@ -373,7 +350,7 @@ def bench_cadence(repeats: int) -> dict:
         model._gradient_step(profile["batch"])
         return (time.perf_counter() - start) / 2
 
-    return _against_default(_interleaved_medians({name: lambda m=model: two_steps(m) for name, model in models.items()},
+    return _against_default(interleaved_medians({name: lambda m=model: two_steps(m) for name, model in models.items()},
                                                  repeats), repeats)
 
 
@@ -396,7 +373,7 @@ def bench_actor_forms(repeats: int) -> dict:
                                       change.get("controller", "lqr"))
         if "prediction_coef" in change:
             models[name].aux_callback.prediction_coef = change["prediction_coef"]
-    return _against_default(_interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"])
+    return _against_default(interleaved_medians({name: lambda m=model: m._gradient_step(profile["batch"])
                                                   for name, model in models.items()}, repeats), repeats)
 
 
@@ -415,7 +392,7 @@ def bench_strides(repeats: int) -> dict:
     for name, change in variants.items():
         th.manual_seed(0)
         models[name] = (robokoop_model({**profile, **change}), change.get("batch", profile["batch"]))
-    return _against_default(_interleaved_medians({name: lambda m=model, b=batch: m._gradient_step(b)
+    return _against_default(interleaved_medians({name: lambda m=model, b=batch: m._gradient_step(b)
                                                   for name, (model, batch) in models.items()}, repeats), repeats)
 
 

@@ -29,20 +29,10 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_robokoop.precision import cpu_model_name
 from sb3_robokoop.step_budget import StepBudget
+from zoo_scripts.timing import interleaved_medians, median_time
 
 #: The parts whose arithmetic is mostly convolution (the rest of the counted FLOPs are matmuls).
 CONV_PARTS = ("encoder forward", "key-encoder passes", "backward: critic", "backward: contrastive", "backward: SPR")
-
-
-def _median_seconds(fn, repeats: int, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def _flops(fn) -> int:
@@ -56,7 +46,7 @@ def machine_rates(model, repeats: int) -> dict[str, float]:
     rates = {}
     for name, (m, k, n) in {"matmul 1024^3": (1024, 1024, 1024), "matmul [64,1024]x[1024,1024] (Q layer)": (64, 1024, 1024)}.items():
         a, b = th.randn(m, k), th.randn(k, n)
-        rates[name] = 2 * m * k * n / _median_seconds(lambda a=a, b=b: a @ b, 5 * repeats) / 1e9
+        rates[name] = 2 * m * k * n / median_time(lambda a=a, b=b: a @ b, 5 * repeats) / 1e9
     encoder = model.policy.encoder
     crop, channels = encoder.crop_size, model.observation_space.shape[0]
     keys = th.rand(208, channels, crop, crop).contiguous(memory_format=th.channels_last)
@@ -66,7 +56,7 @@ def machine_rates(model, repeats: int) -> dict[str, float]:
         with th.no_grad():
             encoder.convs(keys)
 
-    rates["3x3 convolutions forward (208 crops)"] = _flops(forward) / _median_seconds(forward, repeats) / 1e9
+    rates["3x3 convolutions forward (208 crops)"] = _flops(forward) / median_time(forward, repeats) / 1e9
     features = encoder.convs(queries)
     grad = th.randn_like(features)
     weights = [p for p in encoder.convs.parameters()]
@@ -74,7 +64,7 @@ def machine_rates(model, repeats: int) -> dict[str, float]:
     def backward():
         th.autograd.grad(features, weights, grad, retain_graph=True)
 
-    rates["3x3 convolutions backward (64 crops)"] = _flops(backward) / _median_seconds(backward, repeats) / 1e9
+    rates["3x3 convolutions backward (64 crops)"] = _flops(backward) / median_time(backward, repeats) / 1e9
     return rates
 
 
@@ -118,10 +108,10 @@ def agent_step_extras(model, env, repeats: int, eval_episodes: int = 5, eval_fre
         return model.predict(obs, deterministic=False)[0]
 
     action = act()
-    select = _median_seconds(act, 10 * repeats)
+    select = median_time(act, 10 * repeats)
     with FlopCounterMode(display=False) as counter:
         act()
-    step = _median_seconds(lambda: env.step(action), 10 * repeats)
+    step = median_time(lambda: env.step(action), 10 * repeats)
     episode_steps = 1000 // env.get_attr("action_repeat")[0] if hasattr(env, "get_attr") else 125
 
     def episode():
@@ -194,18 +184,6 @@ def fused_trunk(convs, x: th.Tensor) -> th.Tensor:
     return x.flatten(1)
 
 
-def _interleaved(candidates: dict, repeats: int) -> dict[str, float]:
-    """Median seconds of each callable, run in turn (after one warm-up round)."""
-    times: dict[str, list[float]] = {name: [] for name in candidates}
-    for round_ in range(repeats + 1):
-        for name, fn in candidates.items():
-            start = time.perf_counter()
-            fn()
-            if round_:
-                times[name].append(time.perf_counter() - start)
-    return {name: float(np.median(values)) for name, values in times.items()}
-
-
 def step_routes(model, repeats: int, threads: int) -> dict:
     """Routes to a cheaper step, each beside today's form in one run (medians, interleaved):
 
@@ -240,10 +218,10 @@ def step_routes(model, repeats: int, threads: int) -> dict:
             key_encoder.trunk(keys)
 
     out: dict = {"torch_threads": threads, "cpu": cpu_model_name(), "load_1min": os.getloadavg()[0]}
-    out["key-encoder trunk (208 crops)"] = _interleaved({"modules (today)": with_fusion(False, key_pass),
+    out["key-encoder trunk (208 crops)"] = interleaved_medians({"modules (today)": with_fusion(False, key_pass),
                                                          "fused conv+ReLU": with_fusion(True, key_pass)}, 5 * repeats)
     step = lambda: model._gradient_step(batch_size)  # noqa: E731
-    out["gradient step"] = _interleaved({"modules (today)": with_fusion(False, step),
+    out["gradient step"] = interleaved_medians({"modules (today)": with_fusion(False, step),
                                          "key trunk fused conv+ReLU": with_fusion(True, step)}, repeats)
 
     start = time.perf_counter()
@@ -256,7 +234,7 @@ def step_routes(model, repeats: int, threads: int) -> dict:
         with th.no_grad():
             compiled(keys)
 
-    out["torch.compile of the key trunk"] = {"compile_s": compile_seconds, **_interleaved(
+    out["torch.compile of the key trunk"] = {"compile_s": compile_seconds, **interleaved_medians(
         {"eager (today)": key_pass, "inductor": compiled_pass}, 5 * repeats)}
 
     queries = th.rand(batch_size, channels, crop, crop).contiguous(memory_format=th.channels_last)
@@ -271,7 +249,7 @@ def step_routes(model, repeats: int, threads: int) -> dict:
     def batched():
         th.autograd.grad(latents, params, upstream, retain_graph=True, is_grads_batched=True)
 
-    out["two encoder gradients"] = _interleaved({"a backward pass each (today)": two_passes,
+    out["two encoder gradients"] = interleaved_medians({"a backward pass each (today)": two_passes,
                                                  "one batched VJP (is_grads_batched)": batched}, repeats)
     pairs = [(list(model.critic.q_parameters()), list(model.critic_target.q_parameters()), model.tau),
              (list(encoder.parameters()), list(key_encoder.parameters()), model.encoder_tau)]
@@ -281,7 +259,7 @@ def step_routes(model, repeats: int, threads: int) -> dict:
             for params_, targets, tau in pairs:
                 th._foreach_lerp_(targets, params_, tau)
 
-    out["target EMAs"] = _interleaved({"lerp_ per tensor (today)": lambda: [soft_update(*pair) for pair in pairs],
+    out["target EMAs"] = interleaved_medians({"lerp_ per tensor (today)": lambda: [soft_update(*pair) for pair in pairs],
                                        "torch._foreach_lerp_": foreach}, 5 * repeats)
     for row in out.values():
         if isinstance(row, dict) and len(row) >= 2:
