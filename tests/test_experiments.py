@@ -145,15 +145,15 @@ def _pairs(text: str) -> dict[str, str]:
 
 
 def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_trained_with(tmp_path):
-    """Each ablation row of BENCHMARKS.md's pixel table, with the pins its mark stands for, names the latent size, the
-    encoder strides, the TD target's n and the SPR-form loss of the config its runs were trained with (the committed
-    YAML); a row without a mark was trained with today's CPU-profile values of the four."""
-    section = (ROOT / "BENCHMARKS.md").read_text().split("## Sample efficiency")[1].split("\n## ")[0]
+    """Each ablation row of the archive page's pixel table, with the pins its mark stands for, names the latent size,
+    the encoder strides, the TD target's n and the SPR-form loss of the config its runs were trained with (the
+    committed YAML); a row without a mark was trained with today's CPU-profile values of the four."""
+    section = (ROOT / "docs" / "benchmarks_archive.md").read_text().split("## Sample efficiency")[1].split("\n## ")[0]
     legend = dict(re.findall(r"\[([a-z])\] ([^;\n]+?)(?:;|\.\n)", section.split("Run under an earlier default")[1]))
     today = next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", "cpu", tmp_path)[1]
                                      .read_text()).values()))
     configs = ROOT / "benchmarks" / "runs" / "sample_efficiency" / "configs"
-    rows = re.findall(r"^\| ([\w.-]+) \| ([^|]+?)(?: \[([a-z])\])? \| \d", section.split("Ablations and")[1], re.M)
+    rows = re.findall(r"^\| ([\w.-]+) \| ([^|]+?)(?: \[([a-z])\])? \| \d", section.split("Each one change")[1], re.M)
     checked = 0
     for variant, change, mark in rows:
         if not (configs / f"{variant}_cartpole-swingup_cpu.yml").is_file():
