@@ -1,7 +1,7 @@
 """Learning checks: does RoboKoop learn a task, by a bar that an agent without skill cannot pass.
 
 The default run has one (under three minutes): the state ladder's first rung, cartpole-swingup
-from states with the shipped state profile. The pixel point-mass check is slow (`make test-slow`).
+from states with the shipped state profile. The pixel point-mass checks are slow (`make test-slow`).
 """
 
 import numpy as np
@@ -74,9 +74,10 @@ def lqr_return(episodes=20):
 
 
 def _learn(**kwargs):
-    model = small_model(buffer_size=LEARNING_STEPS, learning_starts=500, batch_size=64, seed=0,
-                        policy_kwargs=dict(net_arch=[256, 256], features_extractor_kwargs=dict(crop_size=28, features_dim=64,
-                                                                                               num_filters=16)), **kwargs)
+    options = dict(buffer_size=LEARNING_STEPS, learning_starts=500, batch_size=64, seed=0,
+                   policy_kwargs=dict(net_arch=[256, 256], features_extractor_kwargs=dict(crop_size=28, features_dim=64,
+                                                                                          num_filters=16)))
+    model = small_model(**{**options, **kwargs})
     model.learn(LEARNING_STEPS)
     mean, _ = evaluate_policy(model, pixel_env(seed=10_000), n_eval_episodes=20, deterministic=True)
     return mean
@@ -89,3 +90,36 @@ def test_robokoop_reaches_95_percent_of_the_true_state_lqr():
     target = lqr_return()
     assert _learn(prediction_batch_fraction=1.0) >= 0.95 * target
 
+
+
+#: The CPU profile's own settings (hyperparams/robokoop_cpu.yml: the SPR-form loss, the 3-step target, a second
+#: stride-2 convolution, channels_last, fp32, a quarter of the batch predicted) at the point mass's 32 px frames.
+CPU_DEFAULT_POINT_MASS = dict(n_step=3, prediction_batch_fraction=0.25, bf16=False, policy_kwargs=dict(
+    net_arch=[256, 256], self_predictive=True,
+    features_extractor_kwargs=dict(crop_size=28, features_dim=64, num_filters=16, channels_last=True, conv_strides=(2, 2, 1, 1))))
+#: Its bar, measured with this test's code on 5 seeds (AMD EPYC Zen 3, one thread, LEARNING_STEPS agent steps, 20
+#: deterministic episodes) against the true-state LQR's 48.3: 47.63, 45.40, 47.62, 47.53, 46.63 (seeds 0-4; 95% of
+#: the LQR, 45.9, fails seed 1). The bar is 90% of the LQR's return, 43.5: the lowest seed clears it by 1.9, the
+#: zero action (33.7) and uniform actions stay far below it; a position-only proportional controller (45.0) passes
+#: it too, so it catches a collapsed or broken default, not whether the latent holds the velocity.
+PIXEL_DEFAULT_BAR_OF_LQR = 0.90
+
+
+@pytest.mark.slow
+def test_the_cpu_profile_learns_the_pixel_point_mass_to_90_percent_of_the_lqr():
+    """The pixel default users get (the CPU profile's settings, fp32) beside the optimal LQR and two no-skill policies on
+    the same starts: the trained policy clears the bar, and no policy without skill does."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        trained = _learn(**CPU_DEFAULT_POINT_MASS)
+    finally:
+        th.set_num_threads(threads)
+    target = lqr_return()
+    env, rng = LinearPointMass(), np.random.default_rng(0)
+    seeds = range(10_000, 10_020)
+    no_skill = {"zero": episode_returns(lambda obs: np.zeros(2, dtype=np.float32), env, seeds).mean(),
+                "uniform": episode_returns(lambda obs: rng.uniform(-1, 1, 2).astype(np.float32), env, seeds).mean()}
+    summary = f"trained {trained:.1f}, LQR {target:.1f}; " + ", ".join(f"{k} {v:.1f}" for k, v in no_skill.items())
+    assert max(no_skill.values()) < PIXEL_DEFAULT_BAR_OF_LQR * target, summary
+    assert trained >= PIXEL_DEFAULT_BAR_OF_LQR * target, summary
