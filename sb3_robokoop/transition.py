@@ -17,6 +17,8 @@ from __future__ import annotations
 import torch as th
 from torch import nn
 
+from sb3_robokoop.koopman.dense import stepwise_rollout
+
 
 class MlpTransition(nn.Module):
     """``y' = y + MLP([y, u])`` on the real latent of ``2 * n_modes`` numbers.
@@ -40,8 +42,4 @@ class MlpTransition(nn.Module):
 
     def rollout(self, y0: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """(B, 2n), (B, tau, m) -> (B, tau, 2n): y_1 .. y_tau, one step at a time."""
-        y, out = y0.float(), []
-        for k in range(actions.shape[1]):
-            y = self.step(y, actions[:, k])
-            out.append(y)
-        return th.stack(out, dim=1)
+        return stepwise_rollout(self.step, y0, actions)

@@ -53,8 +53,14 @@ class DenseKoopman(nn.Module):
 
     def rollout(self, z0: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """(B, 2n), (B, tau, m) -> (B, tau, 2n), one step at a time."""
-        z, out = z0.float(), []
-        for k in range(actions.shape[1]):
-            z = self.step(z, actions[:, k])
-            out.append(z)
-        return th.stack(out, dim=1)
+        return stepwise_rollout(self.step, z0, actions)
+
+
+def stepwise_rollout(step, z0: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    """``z_1 .. z_tau`` (B, tau, d) of ``z_{k+1} = step(z_k, u_k)`` from z0 (B, d) under actions (B, tau, m): the rollout of
+    a model with no closed form for its powers."""
+    z, out = z0.float(), []
+    for k in range(actions.shape[1]):
+        z = step(z, actions[:, k])
+        out.append(z)
+    return th.stack(out, dim=1)
