@@ -11,7 +11,7 @@ CHECKPOINT_DIR ?= checkpoints/$(ENV_ID)
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test test-slow lint system-libs test-services
+.PHONY: setup train test test-slow lint docs system-libs test-services
 
 setup: system-libs $(STAMP)
 
@@ -40,6 +40,11 @@ train: setup
 
 lint: setup
 	$(VENV)/bin/ruff check sb3_robokoop tests zoo_scripts custom_envs.py
+
+# The documentation: the guides under docs/ and the API reference from the docstrings, warnings as errors.
+docs: setup
+	$(VENV)/bin/python -m sphinx -W --keep-going -b html docs docs/_build/html
+	@echo "open docs/_build/html/index.html"
 
 # The PostgreSQL server of the shared-study test (tests/postgres.py starts a throwaway one). Without it the test skips,
 # except under CI (CI=true), where a failed install fails the run and the test fails instead of skipping.

@@ -29,7 +29,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 class SequenceSamples(NamedTuple):
     """A batch of sequences ``o_t .. o_{t+H}``.
 
-    ``observations`` (B, H+1, *obs_shape) in the stored dtype; ``actions`` (B, H, m);
+    ``observations`` (B, H+1, ``*obs_shape``) in the stored dtype; ``actions`` (B, H, m);
     ``rewards`` and ``dones`` (B, 1) for the first transition (dones are terminations,
     not timeouts); ``mask`` (B, H): 1 where ``o_{t+k+1}`` follows ``o_t`` in the same episode;
     ``step_rewards`` and ``step_dones`` (B, H): those of every transition t+k, valid where ``mask`` is 1
@@ -50,6 +50,13 @@ class SequenceReplayBuffer(ReplayBuffer):
 
     :param buffer_size: number of slots (transitions plus one terminal observation per episode).
     :param frame_stack: stacked frames per observation (channel-first); 1 stores observations whole.
+    :param observation_space: the observation space, as in SB3's ``ReplayBuffer``.
+    :param action_space: the action space, as in SB3's ``ReplayBuffer``.
+    :param device: where sampled batches go, as in SB3's ``ReplayBuffer``.
+    :param n_envs: must be 1: the buffer keeps one stream of frames.
+    :param optimize_memory_usage: ignored (frames are stored once anyway); accepted for SB3's interface.
+    :param handle_timeout_termination: treat a time-limit truncation as no termination, as in SB3's
+        ``ReplayBuffer``.
     """
 
     def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
@@ -102,6 +109,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         return sum(getattr(self, name).nbytes for name in self._SLOT_ARRAYS) / self.buffer_size
 
     def size(self) -> int:
+        """The number of slots filled so far (at most ``buffer_size``)."""
         return int(self.has_transition.sum())
 
     def _write_slot(self, observation: np.ndarray) -> int:
@@ -130,6 +138,15 @@ class SequenceReplayBuffer(ReplayBuffer):
 
     def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: np.ndarray, done: np.ndarray,
             infos: list[dict[str, Any]]) -> None:
+        """Store one transition, as SB3's ``ReplayBuffer.add``; only the newest frame of ``next_obs`` is kept.
+
+        :param obs: the stacked observation o_t (1, C, H, W).
+        :param next_obs: the stacked observation o_{t+1} (the terminal one where the episode ended).
+        :param action: u_t (1, m).
+        :param reward: r_t (1,).
+        :param done: whether the episode ended at t+1 (1,).
+        :param infos: the step's info dicts (``TimeLimit.truncated`` marks a truncation).
+        """
         obs, next_obs = np.asarray(obs)[0], np.asarray(next_obs)[0]
         if self._current < 0:
             self._episode += 1
@@ -162,7 +179,12 @@ class SequenceReplayBuffer(ReplayBuffer):
         return frames.reshape(*slots.shape, *self.obs_shape)
 
     def sample_sequences(self, batch_size: int, horizon: int, env: VecNormalize | None = None) -> SequenceSamples:
-        """``batch_size`` random transitions, each with the next ``horizon`` observations and actions."""
+        """``batch_size`` random transitions, each with the next ``horizon`` observations and actions.
+
+        :param batch_size: the number of sequences.
+        :param horizon: H, the observations and actions each carries past o_t.
+        :param env: a ``VecNormalize`` to normalise with, as in SB3's ``sample``.
+        """
         starts_available = np.flatnonzero(self.has_transition)
         if starts_available.size == 0:
             raise RuntimeError("the replay buffer holds no transition yet")
@@ -189,7 +211,11 @@ class SequenceReplayBuffer(ReplayBuffer):
         )
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        """SB3's ``ReplayBufferSamples`` view (horizon 1) for code written against ``ReplayBuffer``."""
+        """SB3's ``ReplayBufferSamples`` view (horizon 1) for code written against ``ReplayBuffer``.
+
+        :param batch_size: the number of transitions.
+        :param env: a ``VecNormalize`` to normalise with, as in SB3's ``sample``.
+        """
         batch = self.sample_sequences(batch_size, 1, env)
         obs = batch.observations.float()
         return ReplayBufferSamples(obs[:, 0], batch.actions[:, 0], obs[:, 1], batch.dones, batch.rewards)

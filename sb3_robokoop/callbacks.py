@@ -29,6 +29,8 @@ class AuxiliaryLossCallback(BaseCallback):
     :param contrastive_coef: weight of L_cst (0 switches it off: the prediction-only ablation).
     :param prediction_coef: weight of L_pred, the paper's Koopman fit coefficient (0 switches
         it off: the contrastive-only ablation). ``None`` takes the algorithm's ``koopman_coef``.
+
+    :param verbose: verbosity, as in SB3's callbacks.
     """
 
     def __init__(self, contrastive_coef: float = 1.0, prediction_coef: float | None = None, verbose: int = 0) -> None:
@@ -63,6 +65,9 @@ class AuxiliaryLossCallback(BaseCallback):
         :param self_predictive_targets: the EMA head's y~_{t+1..t+H} (P, H, 2n): given (with the policy's
             ``self_predictive`` on), the SPR-form loss ``self_predictive_loss`` is added, unweighted (it has an
             Adam of its own, which a weight would only rescale).
+
+        :param policy: the ``RoboKoopPolicy`` whose contrastive head, dynamics and self-predictive head the losses
+            use.
         """
         out: dict[str, th.Tensor] = {}
         if self.contrastive_coef:
@@ -83,6 +88,10 @@ class EigenspectrumCallback(BaseCallback):
 
     The picture goes to TensorBoard (``koopman/eigenvalues``) when a TensorBoard logger is
     configured, and to ``save_path/eigenvalues_<step>.png`` when ``save_path`` is given.
+
+    :param log_freq: environment steps between two pictures.
+    :param save_path: folder where each picture is also saved as PNG (None: TensorBoard only).
+    :param verbose: verbosity, as in SB3's callbacks.
     """
 
     def __init__(self, log_freq: int = 10_000, save_path: str | None = None, verbose: int = 0) -> None:
@@ -132,6 +141,7 @@ class AtomicCheckpointCallback(BaseCallback):
     :param save_path: folder of the checkpoints.
     :param keep: how many complete checkpoints to keep.
     :param save_at_end: also checkpoint when ``learn`` ends, so re-running a finished run trains nothing.
+    :param verbose: verbosity, as in SB3's callbacks.
     """
 
     def __init__(self, save_freq: int, save_path: str, keep: int = 1, save_at_end: bool = True, verbose: int = 0) -> None:
@@ -154,6 +164,7 @@ class AtomicCheckpointCallback(BaseCallback):
             self.save_checkpoint()
 
     def save_checkpoint(self) -> str:
+        """Write the model, replay buffer and training state now, then the manifest that names them; returns the model's path."""
         self._due = False
         os.makedirs(self.save_path, exist_ok=True)
         step = self.model.num_timesteps
@@ -200,6 +211,10 @@ def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = Non
     with ``env`` given, the episode in progress), ready for
     ``model.learn(remaining, reset_num_timesteps=False)`` to continue exactly as the
     interrupted run would have. ``env`` must be built as the original one was.
+
+    :param save_path: the checkpoint folder an ``AtomicCheckpointCallback`` wrote.
+    :param algorithm_class: the algorithm to load with (``RoboKoop``, ``SAC``, ...).
+    :param env: the environment to attach, as in ``load``.
     """
     manifest = _read_manifest(os.path.join(save_path, "latest.json"))
     if not manifest:

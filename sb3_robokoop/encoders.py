@@ -32,6 +32,10 @@ def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...
     Without hidden layers it is CURL's head. With them, an actor's own head lifts the trunk features nonlinearly
     before the LayerNorm: an LQR acting on that latent then controls through a learned nonlinear observable of the
     trunk, where a plain Linear + LayerNorm leaves its mean ``-K y + k`` nearly linear in the trunk features.
+
+    :param in_features: the width of the input features.
+    :param features_dim: the number of reals of the latent (2n for n complex modes).
+    :param hidden_dims: widths of the ReLU hidden layers before the linear layer (empty: none).
     """
     layers: list[nn.Module] = []
     for width in hidden_dims:
@@ -52,6 +56,9 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
     :param frame_stack: number of stacked RGB frames the first layer expects.
     :param channels_last: use the channels-last memory format (faster convolutions on CPU).
     :param conv_strides: the stride of each of the ``num_layers`` convolutions (default: CURL's 2, then 1s).
+    :param observation_space: the ``Box`` of stacked uint8 frames ``(3 * frame_stack, H, W)``.
+    :param num_layers: the number of 3x3 convolutions (4).
+    :param num_filters: the filters of each convolution (32).
     """
 
     def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 256, num_layers: int = 4,
@@ -115,25 +122,44 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         return [layer for layer in self.convs if isinstance(layer, nn.Conv2d)][-1]
 
     def trunk(self, observations: th.Tensor) -> th.Tensor:
-        """The flattened convolution features, before the head (where CURL detaches its actor)."""
+        """The flattened convolution features, before the head (where CURL detaches its actor).
+
+        :param observations: float frames (B, 3 * frame_stack, crop, crop) in [0, 1].
+        """
         x = center_crop(observations, self.crop_size)
         if self.channels_last:
             x = x.contiguous(memory_format=th.channels_last)
         return self.convs(x)
 
     def project(self, trunk_features: th.Tensor) -> th.Tensor:
+        """The latent (B, features_dim) of trunk features: the head (linear layer and LayerNorm).
+
+        :param trunk_features: the output of ``trunk``.
+        """
         return self.head(trunk_features)
 
     def make_head(self, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
-        """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``)."""
+        """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``).
+
+        :param hidden_dims: widths of ReLU hidden layers before the head's linear layer.
+        """
         return latent_head(self.head[0].in_features, self.features_dim, hidden_dims)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        """The latent of float frames: ``project(trunk(observations))``.
+
+        :param observations: float frames (B, 3 * frame_stack, crop, crop) in [0, 1].
+        """
         return self.project(self.trunk(observations))
 
 
 class KoopmanMlpEncoder(BaseFeaturesExtractor):
-    """MLP encoder for state vectors: two ReLU layers, a linear layer to ``features_dim``, LayerNorm."""
+    """MLP encoder for state vectors: two ReLU layers, a linear layer to ``features_dim``, LayerNorm.
+
+    :param observation_space: the ``Box`` of state vectors.
+    :param features_dim: the number of reals of the latent.
+    :param hidden_dim: the width of the two ReLU layers.
+    """
 
     def __init__(self, observation_space: gym.spaces.Box, features_dim: int = 256, hidden_dim: int = 256) -> None:
         super().__init__(observation_space, features_dim)
@@ -156,17 +182,31 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
         return self.net[-4]
 
     def trunk(self, observations: th.Tensor) -> th.Tensor:
-        """The hidden ReLU features, before the head."""
+        """The hidden ReLU features, before the head.
+
+        :param observations: state vectors (B, d).
+        """
         return self.net[:-2](observations.float())
 
     def project(self, trunk_features: th.Tensor) -> th.Tensor:
+        """The latent (B, features_dim) of trunk features: the linear layer and LayerNorm.
+
+        :param trunk_features: the output of ``trunk``.
+        """
         return self.net[-2:](trunk_features)
 
     def make_head(self, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
-        """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``)."""
+        """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``).
+
+        :param hidden_dims: widths of ReLU hidden layers before the head's linear layer.
+        """
         return latent_head(self.net[-2].in_features, self.features_dim, hidden_dims)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        """The latent of state vectors: ``project(trunk(observations))``.
+
+        :param observations: state vectors (B, d).
+        """
         return self.project(self.trunk(observations))
 
 
@@ -175,6 +215,8 @@ class ContrastiveHead(nn.Module):
 
     The paper's L_cst: each anchor's positive is the key encoding of another crop of the
     same observation; the rest of the batch are its negatives.
+
+    :param features_dim: the width of the queries and keys.
     """
 
     def __init__(self, features_dim: int) -> None:
@@ -182,6 +224,11 @@ class ContrastiveHead(nn.Module):
         self.W = nn.Parameter(th.rand(features_dim, features_dim))
 
     def loss(self, queries: th.Tensor, keys: th.Tensor) -> th.Tensor:
+        """InfoNCE of each query against every key, its own key (the same index) the positive.
+
+        :param queries: the online encodings (B, d).
+        :param keys: the key encoder's encodings of another crop of the same frames (B, d).
+        """
         logits = queries.float() @ self.W @ keys.float().detach().transpose(0, 1)
         logits = logits - logits.max(dim=1, keepdim=True).values
         return F.cross_entropy(logits, th.arange(logits.shape[0], device=logits.device))

@@ -19,7 +19,10 @@ WEIGHT_INITS = ("default", "orthogonal")
 
 @th.no_grad()
 def orthogonal_init_(module: nn.Module) -> nn.Module:
-    """Re-initialise every Linear and Conv2d inside ``module`` in place (see the module docstring); returns it."""
+    """Re-initialise every Linear and Conv2d inside ``module`` in place (see the module docstring); returns it.
+
+    :param module: the network to re-initialise.
+    """
     for layer in module.modules():
         if isinstance(layer, nn.Linear):
             nn.init.orthogonal_(layer.weight)

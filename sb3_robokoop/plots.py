@@ -10,7 +10,11 @@ import numpy as np
 
 
 def eigenvalue_figure(eigenvalues: dict[str, np.ndarray], title: str = ""):
-    """Discrete eigenvalues of each model in the complex plane, with the unit circle."""
+    """Discrete eigenvalues of each model in the complex plane, with the unit circle.
+
+    :param eigenvalues: each model's complex eigenvalues, by label.
+    :param title: the figure's title.
+    """
     fig, ax = plt.subplots(figsize=(5, 5))
     angle = np.linspace(0, 2 * np.pi, 256)
     ax.plot(np.cos(angle), np.sin(angle), color="grey", lw=0.8, ls="--", label="unit circle")
@@ -43,6 +47,12 @@ def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str,
     ``y`` is NaN where a seed has no value (a run still going): the mean and spread at each x
     are over the seeds that reached it, drawn with hollow markers where that is not every seed,
     and the label says how many seeds reach the end.
+
+    :param curves: each run's ``(x (T,), y (seeds, T))``, by name; NaN where a seed has no evaluation.
+    :param xlabel: the x axis's label.
+    :param ylabel: the y axis's label.
+    :param title: the figure's title.
+    :param reference: horizontal reference lines, value by label.
     """
     fig, ax = plt.subplots(figsize=(9, 4.8))
     colours = plt.get_cmap("tab10").colors
@@ -90,7 +100,11 @@ def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str,
 def reference_label_positions(values: list[float], gap: float) -> list[float]:
     """Heights for the labels of sorted reference ``values``, at least ``gap`` apart: a run of values closer than
     ``gap`` is spread upwards at that spacing, then centred on the values it labels; values further apart keep
-    their own height."""
+    their own height.
+
+    :param values: the sorted values of the reference lines.
+    :param gap: the least distance between two labels, in the axis's units.
+    """
     clusters: list[list[float]] = []
     for value in values:
         if clusters and value - clusters[-1][-1] < gap:

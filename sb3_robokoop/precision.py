@@ -2,8 +2,8 @@
 
 bf16 halves the memory traffic of the encoder's convolutions and runs them on the CPU's
 bf16 units (AVX512_BF16, AMX) or a GPU's tensor cores. Without such units oneDNN emulates
-bf16 and a gradient step is slower than in fp32: about 2.4x on an Ice Lake Xeon, 11x on a 2-core
-AMD EPYC with AVX2 (``benchmark_compute.py --precision``), so ``bf16="auto"`` decides from what the processor reports, not from a timing.
+bf16 and a gradient step is several times slower than in fp32 (docs/performance.md), so
+``bf16="auto"`` decides from what the processor reports, not from a timing.
 ``torch.ops.mkldnn._is_mkldnn_bf16_supported()`` is not the signal: it is True wherever
 oneDNN can emulate bf16.
 """
@@ -17,7 +17,10 @@ NATIVE_BF16_CPU_FLAGS = ("avx512_bf16", "amx_bf16")
 
 
 def check_bf16_setting(setting: object) -> bool | str:
-    """The ``bf16`` argument, refused unless ``True``, ``False`` or ``"auto"``."""
+    """The ``bf16`` argument, refused unless ``True``, ``False`` or ``"auto"``.
+
+    :param setting: the value given for ``bf16``.
+    """
     if not (isinstance(setting, bool) or setting == "auto"):
         raise ValueError(f"bf16 must be True, False or 'auto', got {setting!r}")
     return setting
@@ -37,7 +40,10 @@ def _cpuinfo_field(name: str, path: str) -> str | None:
 
 
 def cpu_flags(path: str = "/proc/cpuinfo") -> set[str]:
-    """The flags of the first processor in ``/proc/cpuinfo`` (empty where there is no such file)."""
+    """The flags of the first processor in ``/proc/cpuinfo`` (empty where there is no such file).
+
+    :param path: the cpuinfo file to read.
+    """
     return set((_cpuinfo_field("flags", path) or "").split())
 
 
@@ -47,6 +53,8 @@ def cpu_model_name(path: str = "/proc/cpuinfo") -> str:
 
     A virtual machine's name can stand for several generations: "AMD EPYC" is Zen 1 at family 23, model 1 and
     Zen 3 at family 25, and a timing on one is not a timing on the other.
+
+    :param path: the cpuinfo file to read.
     """
     import platform
 
@@ -69,7 +77,11 @@ def cpu_has_native_bf16() -> tuple[bool, str]:
 
 
 def resolve_bf16(setting: bool | str, device: th.device) -> tuple[bool, str]:
-    """``(use_bf16, why)`` for a ``bf16`` setting of ``True``, ``False`` or ``"auto"`` on ``device``."""
+    """``(use_bf16, why)`` for a ``bf16`` setting of ``True``, ``False`` or ``"auto"`` on ``device``.
+
+    :param setting: ``True``, ``False`` or ``"auto"``.
+    :param device: the device the model trains on.
+    """
     if check_bf16_setting(setting) == "auto":
         if device.type == "cuda":
             native = th.cuda.is_bf16_supported()

@@ -59,7 +59,10 @@ class SelfPredictiveHead(nn.Module):
         return [*self.projection.parameters(), *self.predictor.parameters()]
 
     def ema_pairs(self, head: nn.Module) -> tuple[list[th.Tensor], list[th.Tensor]]:
-        """``(online, target)`` tensors whose targets follow the online side by EMA: the head and the projection."""
+        """``(online, target)`` tensors whose targets follow the online side by EMA: the head and the projection.
+
+        :param head: the actor's online head.
+        """
         online = [*head.parameters(), *self.projection.parameters()]
         target = [*self.target_head.parameters(), *self.target_projection.parameters()]
         return online, target

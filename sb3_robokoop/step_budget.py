@@ -67,5 +67,8 @@ class StepBudget:
 
 
 def part(name: str):
-    """A context that books its block to ``name`` in the active ``StepBudget`` (a no-op when none is active)."""
+    """A context that books its block to ``name`` in the active ``StepBudget`` (a no-op when none is active).
+
+    :param name: the part's name in the budget's table.
+    """
     return _NO_OP if _active is None else _active._record(name)

@@ -72,7 +72,10 @@ def _single_env_state(env: Any) -> list[dict[str, Any]] | None:
 
 
 def capture_env_state(venv: VecEnv) -> dict[str, Any] | None:
-    """A picklable snapshot of a vectorised environment mid-episode, or None where that is not possible."""
+    """A picklable snapshot of a vectorised environment mid-episode, or None where that is not possible.
+
+    :param venv: the vectorised environment.
+    """
     *wrappers, base = _vec_layers(venv)
     if not isinstance(base, DummyVecEnv):
         return None
@@ -84,7 +87,11 @@ def capture_env_state(venv: VecEnv) -> dict[str, Any] | None:
 
 
 def restore_env_state(venv: VecEnv, state: dict[str, Any]) -> None:
-    """Put a snapshot from :func:`capture_env_state` back into an environment built the same way."""
+    """Put a snapshot from :func:`capture_env_state` back into an environment built the same way.
+
+    :param venv: the vectorised environment, built as the captured one was.
+    :param state: the snapshot.
+    """
     *wrappers, base = _vec_layers(venv)
     if len(wrappers) != len(state["vec_wrappers"]) or not isinstance(base, DummyVecEnv) or len(base.envs) != len(state["envs"]):
         raise ValueError("env: the environment to resume in is not built like the checkpointed one "
@@ -102,7 +109,10 @@ def restore_env_state(venv: VecEnv, state: dict[str, Any]) -> None:
 
 
 def capture_training_state(model: BaseAlgorithm) -> dict[str, Any]:
-    """Random generators, rollout position and (where possible) environment state of ``model``; picklable."""
+    """Random generators, rollout position and (where possible) environment state of ``model``; picklable.
+
+    :param model: the algorithm mid-training.
+    """
     env = model.get_env()
     return {
         "rng": {"torch": th.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
@@ -117,6 +127,9 @@ def restore_training_state(model: BaseAlgorithm, state: dict[str, Any]) -> bool:
 
     Returns True when the environment was restored too (an exact resume), False when only the
     generators were: then the rollout position is cleared so ``learn`` starts a fresh episode.
+
+    :param model: the loaded algorithm.
+    :param state: the snapshot.
     """
     rng = state["rng"]
     th.set_rng_state(rng["torch"])

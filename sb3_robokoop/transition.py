@@ -37,9 +37,18 @@ class MlpTransition(nn.Module):
         nn.init.zeros_(self.net[2].bias)
 
     def step(self, y: th.Tensor, u: th.Tensor) -> th.Tensor:
+        """One step ``y' = y + f([y, u])``.
+
+        :param y: the latents (B, 2n).
+        :param u: the actions (B, m).
+        """
         y = y.float()
         return y + self.net(th.cat([y, u.float()], dim=-1))
 
     def rollout(self, y0: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """(B, 2n), (B, tau, m) -> (B, tau, 2n): y_1 .. y_tau, one step at a time."""
+        """(B, 2n), (B, tau, m) -> (B, tau, 2n): y_1 .. y_tau, one step at a time.
+
+        :param y0: the start latents (B, 2n).
+        :param actions: the actions (B, tau, m).
+        """
         return stepwise_rollout(self.step, y0, actions)

@@ -8,7 +8,12 @@ import numpy as np
 
 
 def check_int(name: str, value: Any, minimum: int = 1) -> int:
-    """``value`` as an int if it is an integer >= ``minimum`` (bools refused), else a ValueError naming ``name``."""
+    """``value`` as an int if it is an integer >= ``minimum`` (bools refused), else a ValueError naming ``name``.
+
+    :param name: the parameter's name, for the error.
+    :param value: the value given.
+    :param minimum: the smallest value allowed.
+    """
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         allowed = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
         raise ValueError(f"{name} must be {allowed}, got {value!r}")

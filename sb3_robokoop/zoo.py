@@ -33,7 +33,10 @@ HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
 
 
 def default_config(device: str = "auto") -> tuple[Path, str]:
-    """The bundled RoboKoop profile for ``device`` and why: the paper's on a GPU, the CPU profile otherwise."""
+    """The bundled RoboKoop profile for ``device`` and why: the paper's on a GPU, the CPU profile otherwise.
+
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``, as the zoo's ``--device``.
+    """
     import torch as th
 
     gpu = th.cuda.is_available() if device == "auto" else str(device).startswith("cuda")
@@ -43,7 +46,10 @@ def default_config(device: str = "auto") -> tuple[Path, str]:
 
 
 def convert_robokoop_params(params: dict[str, Any]) -> dict[str, Any]:
-    """Trial parameters -> RoboKoop keyword arguments (also used by the zoo to reload a trial)."""
+    """Trial parameters -> RoboKoop keyword arguments (also used by the zoo to reload a trial).
+
+    :param params: an Optuna trial's parameters.
+    """
     params = dict(params)
     mu_init, omega_init = params.pop("init_strategy").split("-")
     policy_kwargs = dict(_STATE["policy_kwargs"] or {})
@@ -53,7 +59,13 @@ def convert_robokoop_params(params: dict[str, Any]) -> dict[str, Any]:
 
 def sample_robokoop_params(trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """Optuna search space: learning rate, critic and encoder tau, Koopman horizon and fit
-    coefficient, LQR horizon and the eigenvalue initialisation strategy."""
+    coefficient, LQR horizon and the eigenvalue initialisation strategy.
+
+    :param trial: the Optuna trial.
+    :param n_actions: the action's dimension, as the zoo passes it.
+    :param n_envs: the number of envs, as the zoo passes it.
+    :param additional_args: the zoo's further arguments, as it passes them.
+    """
     return convert_robokoop_params({
         "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
         "tau": trial.suggest_float("tau", 0.005, 0.05, log=True),
@@ -125,6 +137,9 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
     The callbacks of a resumed part count their steps from the run's start too, so the
     evaluations, checkpoints and logs fall on the same steps as in a run never interrupted,
     wherever the checkpoint it resumed from lies between two evaluations.
+
+    :param save_path: the checkpoint folder.
+    :param save_freq: agent steps between checkpoints.
     """
     from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.utils import ALGOS

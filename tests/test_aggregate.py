@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from zoo_scripts import aggregate
-from zoo_scripts.experiments import PUBLISHED_100K
+from zoo_scripts.registry import PUBLISHED_100K
 
 
 def _row(finals, curve_means=None, budget=100_000, stopped=()):

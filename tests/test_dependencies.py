@@ -53,8 +53,8 @@ ZOO_ROUTE = [ROOT / "sb3_robokoop" / "zoo.py", *(ROOT / "zoo_scripts").glob("*.p
 
 @pytest.mark.parametrize("files,extras", [
     ([path for path in PACKAGE if path not in ZOO_ROUTE], ()),
-    (ZOO_ROUTE, ("zoo",)),
-    (list((ROOT / "tests").glob("*.py")), ("zoo", "tests")),
+    (ZOO_ROUTE, ("zoo", "ray")),
+    (list((ROOT / "tests").glob("*.py")), ("zoo", "ray", "tests")),
 ], ids=["package", "zoo route and harness", "tests"])
 def test_every_imported_module_is_a_declared_dependency(files, extras):
     providers = metadata.packages_distributions()

@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import VecFrameStack
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from sb3_robokoop.envs import CameraJerk, ExternalForce, GaussianPixelNoise, Rain  # noqa: E402
-from zoo_scripts import experiments  # noqa: E402
+from zoo_scripts import model_evaluation  # noqa: E402
 
 #: What each kind's level must put in the wrapper chain: the wrapper class and the parameter that level sets.
 EXPECTED = {
@@ -32,9 +32,9 @@ def wrapper_chain(venv) -> list:
     return chain
 
 
-@pytest.mark.parametrize("kind,level", [(kind, level) for kind, levels in experiments.PERTURBATIONS.items() for level in levels])
+@pytest.mark.parametrize("kind,level", [(kind, level) for kind, levels in model_evaluation.PERTURBATIONS.items() for level in levels])
 def test_each_level_wraps_the_env_in_its_perturbation_and_level_0_in_none(kind, level):
-    venv = experiments.perturbed_env("cartpole-swingup", kind, level, size=32, seed=0, env_kwargs={"fast_render": True})
+    venv = model_evaluation.perturbed_env("cartpole-swingup", kind, level, size=32, seed=0, env_kwargs={"fast_render": True})
     perturbations = [w for w in wrapper_chain(venv) if isinstance(w, (GaussianPixelNoise, Rain, CameraJerk, ExternalForce))]
     if level in NO_PERTURBATION:
         assert perturbations == []
@@ -48,12 +48,12 @@ def test_each_level_wraps_the_env_in_its_perturbation_and_level_0_in_none(kind, 
 def test_level_0_frames_are_the_training_frames_of_the_run():
     """The robustness env at level 0 draws the frames the run trained on (its env_kwargs: the CPU profile's 1024 px
     shadow map), seed for seed, as the zoo builds its training env; dm-control's default shadow map draws others."""
-    env_kwargs = experiments.run_env_kwargs("robokoop", "cartpole-swingup", "cpu")
+    env_kwargs = model_evaluation.run_env_kwargs("robokoop", "cartpole-swingup", "cpu")
     assert env_kwargs.get("shadow_size") == 1024
     size = env_kwargs["height"]
     training = VecFrameStack(make_vec_env("RoboKoop/cartpole-swingup-v0", n_envs=1, seed=7, env_kwargs=env_kwargs), 3)
-    evaluation = experiments.perturbed_env("cartpole-swingup", "gaussian_noise_std", 0.0, size, seed=7, env_kwargs=env_kwargs)
-    default_shadows = experiments.perturbed_env("cartpole-swingup", "gaussian_noise_std", 0.0, size, seed=7)
+    evaluation = model_evaluation.perturbed_env("cartpole-swingup", "gaussian_noise_std", 0.0, size, seed=7, env_kwargs=env_kwargs)
+    default_shadows = model_evaluation.perturbed_env("cartpole-swingup", "gaussian_noise_std", 0.0, size, seed=7)
     venvs = (training, evaluation, default_shadows)
     frames = [venv.reset() for venv in venvs]
     rng = np.random.default_rng(0)

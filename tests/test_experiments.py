@@ -15,13 +15,13 @@ from scipy import stats
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from tests.helpers import episode_returns  # noqa: E402
-from zoo_scripts import experiments  # noqa: E402
+from zoo_scripts import experiments, model_evaluation, paths, registry, report_sections, run_results, run_statistics, runner  # noqa: E402
 
 
 @pytest.mark.parametrize("variant", ["robokoop", "dense", "contrastive", "spr-mlp", "sac", "init-constant-random",
                                      "robokoop-shared", "robokoop-joint"])
 def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp_path, variant):
-    algo, path = experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)
+    algo, path = registry.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)
     entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-v0"]
     base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_cpu.yml").read_text())["RoboKoop/cartpole-swingup-v0"]
     assert entry["batch_size"] == base["batch_size"] and entry["n_timesteps"] == base["n_timesteps"]
@@ -52,29 +52,29 @@ def test_variant_configs_differ_from_the_profile_only_where_the_variant_says(tmp
 
 
 @pytest.mark.parametrize("profile", ["cpu", "state"])
-@pytest.mark.parametrize("variant", sorted(experiments.SHARED_ABLATIONS))
+@pytest.mark.parametrize("variant", sorted(registry.SHARED_ABLATIONS))
 def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
     """Each shared ablation's YAML is the profile's entry with the spec's algorithm, policy and encoder arguments set."""
-    spec = experiments.SHARED_ABLATIONS[variant]
-    _, path = experiments.variant_config(variant, "cartpole-swingup", profile, tmp_path)
+    spec = registry.SHARED_ABLATIONS[variant]
+    _, path = registry.variant_config(variant, "cartpole-swingup", profile, tmp_path)
     entry = next(iter(yaml.safe_load(path.read_text()).values()))
     profile_file, env = {"cpu": ("robokoop_cpu.yml", "RoboKoop/cartpole-swingup-v0"),
                          "state": ("robokoop_state.yml", "RoboKoop/cartpole-swingup-state-v0")}[profile]
     base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / profile_file).read_text())[env]
     policy_kwargs, base_kwargs = (eval(e.pop("policy_kwargs"), {"dict": dict}) for e in (entry, base))
     callback = {"callback": [{"sb3_robokoop.callbacks.AuxiliaryLossCallback": spec["callback"]}]} if "callback" in spec else {}
-    one_step = {"n_step": 1} if profile == "cpu" and variant in experiments.CPU_ONE_STEP_TARGETS else {}  # run with them
+    one_step = {"n_step": 1} if profile == "cpu" and variant in registry.CPU_ONE_STEP_TARGETS else {}  # run with them
     hyper = dict(spec.get("hyper", {}))
     if "env_kwargs" in hyper:  # the variant's frame keys over the profile's: its shadow map stays
         hyper["env_kwargs"] = {**base.get("env_kwargs", {}), **hyper["env_kwargs"]}
     assert entry == {**base, **one_step, **hyper, **callback}
     expected = {**base_kwargs, **spec.get("policy", {})}
     expected["features_extractor_kwargs"] = {**base_kwargs.get("features_extractor_kwargs", {}), **spec.get("features", {})}
-    if profile == "cpu" and variant in experiments.CPU_LATENT_256:  # run while the CPU profile's latent was 256
+    if profile == "cpu" and variant in registry.CPU_LATENT_256:  # run while the CPU profile's latent was 256
         expected["features_extractor_kwargs"]["features_dim"] = 256
-    if profile == "cpu" and variant in experiments.CPU_EARLIER_STRIDES:  # run with one stride-2 convolution
+    if profile == "cpu" and variant in registry.CPU_EARLIER_STRIDES:  # run with one stride-2 convolution
         expected["features_extractor_kwargs"]["conv_strides"] = (2, 1, 1, 1)
-    if profile == "cpu" and variant in experiments.CPU_WITHOUT_SELF_PREDICTION:  # run without the SPR-form loss
+    if profile == "cpu" and variant in registry.CPU_WITHOUT_SELF_PREDICTION:  # run without the SPR-form loss
         expected["self_predictive"] = spec.get("policy", {}).get("self_predictive", False)
     assert policy_kwargs == expected
 
@@ -82,7 +82,7 @@ def test_an_ablation_changes_only_its_own_arguments(tmp_path, variant, profile):
 def test_the_cpu_profile_latent_is_64_and_the_runs_made_at_256_keep_it(tmp_path):
     """The CPU profile's default latent is 64 reals; runs made before keep 256 there, and only there."""
     def features_dim(variant, profile):
-        entry = next(iter(yaml.safe_load(experiments.variant_config(variant, "cartpole-swingup", profile, tmp_path)[1]
+        entry = next(iter(yaml.safe_load(registry.variant_config(variant, "cartpole-swingup", profile, tmp_path)[1]
                                          .read_text()).values()))
         return eval(entry["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]["features_dim"]
 
@@ -108,7 +108,7 @@ def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run
     resumed run stays one run."""
     variant = committed.name.split("_cartpole-swingup_cpu.yml")[0]
     ran_with = next(iter(yaml.safe_load(committed.read_text()).values()))
-    regenerated = next(iter(yaml.safe_load(experiments.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)[1]
+    regenerated = next(iter(yaml.safe_load(registry.variant_config(variant, "cartpole-swingup", "cpu", tmp_path)[1]
                                            .read_text()).values()))
     assert _conv_strides(regenerated) == _conv_strides(ran_with)
     assert regenerated.get("n_step", 1) == ran_with.get("n_step", 1)  # RoboKoop's n_step defaults to 1
@@ -120,23 +120,23 @@ def test_a_variant_run_on_the_current_default_is_described_by_what_it_changes_fr
     base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_cpu.yml").read_text())["RoboKoop/cartpole-swingup-v0"]
     features = eval(base["policy_kwargs"], {"dict": dict})["features_extractor_kwargs"]
     assert base["n_step"] == 3 and features["conv_strides"] == (2, 2, 1, 1) and base["env_kwargs"]["height"] == 72
-    lever = experiments.describe_variant("strides-2211-n-step-3-84px-batch-128")  # sets n_step=3 and the strides too
+    lever = registry.describe_variant("strides-2211-n-step-3-84px-batch-128")  # sets n_step=3 and the strides too
     assert lever == "batch_size=128, env_kwargs={'height': 92, 'width': 92}, crop_size=84"
-    assert experiments.describe_variant("strides-2211-n-step-3-self-predictive") == "(default)"
-    assert experiments.describe_variant("contrastive-strides-2211-n-step-3") == \
+    assert registry.describe_variant("strides-2211-n-step-3-self-predictive") == "(default)"
+    assert registry.describe_variant("contrastive-strides-2211-n-step-3") == \
         "controller='mlp', self_predictive=False, callback prediction_coef=0.0"
-    assert experiments.describe_variant("strides-2211-n-step-3") == "n_step=3, conv_strides=(2, 2, 1, 1)"  # pinned
+    assert registry.describe_variant("strides-2211-n-step-3") == "n_step=3, conv_strides=(2, 2, 1, 1)"  # pinned
 
 
 def test_every_run_on_disk_is_described_by_its_variant_or_as_an_unnamed_earlier_run():
     """A run folder whose name is no variant (an early run kept as it was made) says what it was, so the report's
     tables never call it the default."""
-    known = {"sac", *experiments.VARIANT_SPECS}
+    known = {"sac", *registry.VARIANT_SPECS}
     runs = {path.name for path in (ROOT / "benchmarks" / "runs").glob("*/*") if path.is_dir() and path.name != "configs"}
     unnamed = runs - known
-    assert unnamed == set(experiments.UNNAMED_RUNS)
+    assert unnamed == set(registry.UNNAMED_RUNS)
     for variant in unnamed:
-        assert experiments.describe_variant(variant) == experiments.UNNAMED_RUNS[variant] != "(default)"
+        assert registry.describe_variant(variant) == registry.UNNAMED_RUNS[variant] != "(default)"
 
 
 def _pairs(text: str) -> dict[str, str]:
@@ -150,7 +150,7 @@ def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_tr
     committed YAML); a row without a mark was trained with today's CPU-profile values of the four."""
     section = (ROOT / "docs" / "benchmarks_archive.md").read_text().split("## Sample efficiency")[1].split("\n## ")[0]
     legend = dict(re.findall(r"\[([a-z])\] ([^;\n]+?)(?:;|\.\n)", section.split("Run under an earlier default")[1]))
-    today = next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", "cpu", tmp_path)[1]
+    today = next(iter(yaml.safe_load(registry.variant_config("robokoop", "cartpole-swingup", "cpu", tmp_path)[1]
                                      .read_text()).values()))
     configs = ROOT / "benchmarks" / "runs" / "sample_efficiency" / "configs"
     rows = re.findall(r"^\| ([\w.-]+) \| ([^|]+?)(?: \[([a-z])\])? \| \d", section.split("Each one change")[1], re.M)
@@ -171,7 +171,7 @@ def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_tr
 
 def test_the_cpu_profile_has_a_second_stride_2_convolution_3_step_targets_and_the_spr_form_loss_and_the_paper_profile_none(
         tmp_path):
-    entries = {profile: next(iter(yaml.safe_load(experiments.variant_config("robokoop", "cartpole-swingup", profile,
+    entries = {profile: next(iter(yaml.safe_load(registry.variant_config("robokoop", "cartpole-swingup", profile,
                                                                             tmp_path / profile)[1].read_text()).values()))
                for profile in ("cpu", "paper")}
     assert {profile: _conv_strides(entry) for profile, entry in entries.items()} == {"cpu": (2, 2, 1, 1), "paper": (2, 1, 1, 1)}
@@ -182,7 +182,7 @@ def test_the_cpu_profile_has_a_second_stride_2_convolution_3_step_targets_and_th
 
 @pytest.mark.parametrize("variant", ["robokoop", "shared-latent", "per-step-control", "bf16"])
 def test_ladder_configs_are_the_state_profile_with_one_change(tmp_path, variant):
-    algo, path = experiments.variant_config(variant, "cartpole-swingup", "state", tmp_path)
+    algo, path = registry.variant_config(variant, "cartpole-swingup", "state", tmp_path)
     entry = yaml.safe_load(path.read_text())["RoboKoop/cartpole-swingup-state-v0"]
     base = yaml.safe_load((ROOT / "sb3_robokoop" / "hyperparams" / "robokoop_state.yml").read_text())["RoboKoop/cartpole-swingup-state-v0"]
     assert algo == "robokoop" and entry["policy"] == "MlpPolicy"
@@ -191,8 +191,8 @@ def test_ladder_configs_are_the_state_profile_with_one_change(tmp_path, variant)
     assert entry.get("bf16", False) is (variant == "bf16")
     policy_kwargs = eval(entry["policy_kwargs"], {"dict": dict})
     changed = {k: v for k, v in policy_kwargs.items() if k not in eval(base["policy_kwargs"], {"dict": dict})}
-    assert changed == experiments.VARIANT_SPECS[variant].get("policy", {})
-    sac_algo, sac_path = experiments.variant_config("sac", "cartpole-swingup", "state", tmp_path)
+    assert changed == registry.VARIANT_SPECS[variant].get("policy", {})
+    sac_algo, sac_path = registry.variant_config("sac", "cartpole-swingup", "state", tmp_path)
     assert sac_algo == "sac" and yaml.safe_load(sac_path.read_text()) == {
         "RoboKoop/cartpole-swingup-state-v0": {"policy": "MlpPolicy", "n_timesteps": 12500}}  # all of SB3's defaults
 
@@ -201,8 +201,8 @@ def test_random_action_return_is_the_mean_of_uniform_action_episodes(tmp_path, m
     """Against an independent roll-out: gymnasium's own env, seeds 0..k-1, the action space seeded with 0."""
     import gymnasium as gym
 
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    measured = experiments.random_action_return("cartpole-swingup", 2)
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    measured = run_results.random_action_return("cartpole-swingup", 2)
     env = gym.make("RoboKoop/cartpole-swingup-state-v0")
     env.action_space.seed(0)
     returns = episode_returns(lambda obs: env.action_space.sample(), env, range(2))
@@ -212,7 +212,7 @@ def test_random_action_return_is_the_mean_of_uniform_action_episodes(tmp_path, m
 
 def test_iqm_is_the_25_percent_trimmed_mean_with_a_bootstrap_interval_over_runs():
     scores = np.random.default_rng(0).normal(500, 100, size=12)
-    point, low, high = experiments.iqm_with_interval(scores, reps=4000)
+    point, low, high = run_statistics.iqm_with_interval(scores, reps=4000)
     assert point == pytest.approx(stats.trim_mean(scores, 0.25))
     assert scores.min() <= low < point < high <= scores.max()
     # a percentile bootstrap of the IQM over runs, by hand: ours is its 95% interval, not its 90% one. The
@@ -223,7 +223,7 @@ def test_iqm_is_the_25_percent_trimmed_mean_with_a_bootstrap_interval_over_runs(
     tolerance = np.abs(ends_95 - ends_90) / 3
     assert np.all(np.abs(np.array([low, high]) - ends_95) < tolerance)
     assert np.all(np.abs(np.array([low, high]) - ends_90) > tolerance)
-    assert experiments.iqm_with_interval([612.0]) == (612.0, None, None)  # one seed: no interval
+    assert run_statistics.iqm_with_interval([612.0]) == (612.0, None, None)  # one seed: no interval
 
 
 def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, monkeypatch):
@@ -233,9 +233,9 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
     from sb3_robokoop import RoboKoop
     from sb3_robokoop.envs import make_dmc
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    monkeypatch.setattr(experiments, "PERTURBATIONS", {"gaussian_noise_std": [0.0, 0.3], "rain_density": ["none", "high"],
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(model_evaluation, "PERTURBATIONS", {"gaussian_noise_std": [0.0, 0.3], "rain_density": ["none", "high"],
                                                        "camera_jerk": ["none", "high"], "external_force_p": [0.0, 0.25]})
     env = VecFrameStack(make_vec_env(lambda: make_dmc("cartpole-swingup", height=40, width=40, fast_render=True), n_envs=1), 3)
     model = RoboKoop("CnnPolicy", env, buffer_size=10, device="cpu",
@@ -245,7 +245,7 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
     model.save(folder / "RoboKoop-cartpole-swingup-v0.zip")
     experiments.main(["robustness", "--variants", "robokoop", "--seeds", "0", "--episodes", "1"])
     report = json.loads((tmp_path / "robustness_cartpole-swingup.json").read_text())
-    for kind, levels in experiments.PERTURBATIONS.items():
+    for kind, levels in model_evaluation.PERTURBATIONS.items():
         scores = report["results"][kind]["robokoop"]
         assert np.array(scores).shape == (1, len(levels)) and np.all(np.isfinite(scores))
     assert (tmp_path / "robustness_cartpole-swingup.png").stat().st_size > 0
@@ -255,11 +255,11 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
     experiments.main(["robustness", "--variants", "robokoop", "sac", "--seeds", "0", "--episodes", "1"])  # no sac model
     assert calls == [] and json.loads((tmp_path / "robustness_cartpole-swingup.json").read_text()) == report  # reused
     experiments.main(["robustness", "--variants", "robokoop", "--seeds", "0", "--episodes", "2"])  # another protocol
-    n_levels = sum(len(levels) for levels in experiments.PERTURBATIONS.values())
+    n_levels = sum(len(levels) for levels in model_evaluation.PERTURBATIONS.values())
     assert len(calls) == n_levels
 
     # the long budget's final model, beside the 100k one; then the 100k model gone: its scores stay as measured
-    long_run = tmp_path / "runs" / "long_budget" / experiments.SAME_RUN["long_budget", "robokoop"][1] / "seed0"
+    long_run = tmp_path / "runs" / "long_budget" / registry.SAME_RUN["long_budget", "robokoop"][1] / "seed0"
     (long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_2").mkdir(parents=True)
     model.save(long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_2" / "RoboKoop-cartpole-swingup-v0.zip")
     experiments.main(["robustness", "--models-from", "long-budget", "--variants", "robokoop", "--seeds", "0", "--episodes", "2"])
@@ -269,10 +269,10 @@ def test_robustness_evaluates_saved_models_under_every_perturbation(tmp_path, mo
     assert len(calls) == 2 * n_levels
     report = json.loads((tmp_path / "robustness_cartpole-swingup.json").read_text())
     assert sorted(report["per_model"]) == ["robokoop (500k)/seed0", "robokoop/seed0"]
-    assert all(sorted(report["results"][kind]) == ["robokoop", "robokoop (500k)"] for kind in experiments.PERTURBATIONS)
+    assert all(sorted(report["results"][kind]) == ["robokoop", "robokoop (500k)"] for kind in model_evaluation.PERTURBATIONS)
 
 
-@pytest.mark.parametrize("pair", sorted(experiments.SAME_RUN.items()))
+@pytest.mark.parametrize("pair", sorted(registry.SAME_RUN.items()))
 def test_a_reused_run_has_the_same_configuration(tmp_path, pair):
     """SAME_RUN's premise: the arm and the run standing for it train with the same hyperparameters and policy."""
     import inspect
@@ -281,7 +281,7 @@ def test_a_reused_run_has_the_same_configuration(tmp_path, pair):
 
     (experiment, variant), (_, other) = pair
     profile = "state" if experiment == "ladder" else "cpu"
-    entries = [next(iter(yaml.safe_load(experiments.variant_config(v, "cartpole-swingup", profile, tmp_path / v)[1]
+    entries = [next(iter(yaml.safe_load(registry.variant_config(v, "cartpole-swingup", profile, tmp_path / v)[1]
                                         .read_text()).values())) for v in (variant, other)]
     kwargs = [eval(entry.pop("policy_kwargs"), {"dict": dict}) for entry in entries]
     assert entries[0] == entries[1]
@@ -290,18 +290,18 @@ def test_a_reused_run_has_the_same_configuration(tmp_path, pair):
 
 
 def test_the_default_initialisation_reuses_the_robokoop_run(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "RUNS", tmp_path)
-    assert experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup", "cpu") is None
+    monkeypatch.setattr(paths, "RUNS", tmp_path)
+    assert run_results.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup", "cpu") is None
     robokoop = tmp_path / "sample_efficiency" / "robokoop-shared" / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     robokoop.mkdir(parents=True)
     np.savez(robokoop / "evaluations.npz", timesteps=np.array([1250]), results=np.full((1, 10), 7.0))
-    reused = experiments.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup", "cpu")
+    reused = run_results.evaluations("init_ablation", "init-constant-increasing", 0, "cartpole-swingup", "cpu")
     assert reused["timesteps"].tolist() == [1250] and reused["results"].tolist() == [[7.0] * 10]
-    assert experiments.evaluations("init_ablation", "init-learnable-random", 0, "cartpole-swingup", "cpu") is None
+    assert run_results.evaluations("init_ablation", "init-learnable-random", 0, "cartpole-swingup", "cpu") is None
 
 
 def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    monkeypatch.setattr(paths, "RUNS", tmp_path)
     algo_folder = tmp_path / "sample_efficiency" / "sac" / "seed1" / "sac"
     parts = {1: ([1250, 2500, 3750], 1.0), 2: ([3750, 5000], 2.0), 10: ([6250], 3.0)}  # part 2 resumed from 2500
     for k, (steps, value) in parts.items():
@@ -311,7 +311,7 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
     checkpoints = tmp_path / "sample_efficiency" / "sac" / "seed1" / "checkpoints"  # the run's checkpoints: not zoo folders
     checkpoints.mkdir()
     (checkpoints / "step_5000_state.pkl").write_bytes(b"")
-    joined = experiments.evaluations("sample_efficiency", "sac", 1, "cartpole-swingup", "cpu")
+    joined = run_results.evaluations("sample_efficiency", "sac", 1, "cartpole-swingup", "cpu")
     assert joined["timesteps"].tolist() == [1250, 2500, 3750, 5000, 6250]
     assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2
 
@@ -319,16 +319,14 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
 def _experiments_without_training(tmp_path, monkeypatch) -> list[list[str]]:
     """experiments.py on ``tmp_path`` with the zoo's training replaced by recording its command line (returned, and
     filled as ``train`` calls it), and the random-action return and the plots stubbed."""
-    from zoo_scripts import benchmarks_md
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
-    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
-    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(run_results, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(run_results, "plot_curves", lambda *a, **k: None)
     commands = []
-    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
-    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    monkeypatch.setattr(runner.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(runner, "record_provenance", lambda *args: None)
     return commands
 
 
@@ -341,13 +339,13 @@ def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monke
     cartpole = tmp_path / "runs" / "sample_efficiency" / "sac" / "seed0" / "sac" / "RoboKoop-cartpole-swingup-v0_1"
     cartpole.mkdir(parents=True)
     np.savez(cartpole / "evaluations.npz", timesteps=np.array([12_500]), results=np.full((1, 10), 150.0))
-    assert experiments.evaluations("sample_efficiency", "sac", 0, "reacher-easy", "cpu") is None
-    experiments.train("sample_efficiency", "sac", "reacher-easy", 0, 100_000, "cpu", 10_000, 10)
+    assert run_results.evaluations("sample_efficiency", "sac", 0, "reacher-easy", "cpu") is None
+    runner.train("sample_efficiency", "sac", "reacher-easy", 0, 100_000, "cpu", 10_000, 10)
     [cmd] = commands
     reacher = tmp_path / "runs" / "sample_efficiency_reacher-easy" / "sac" / "seed0"
     assert (cmd[cmd.index("-f") + 1], cmd[cmd.index("-n") + 1], cmd[cmd.index("--env") + 1]) == (
         str(reacher), "25000", "RoboKoop/reacher-easy-v0")
-    experiments.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, "cpu", 10_000, 10)
+    runner.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, "cpu", 10_000, 10)
     assert len(commands) == 1  # the cartpole run is finished: skipped
     folder = reacher / "sac" / "RoboKoop-reacher-easy-v0_1"
     folder.mkdir(parents=True)
@@ -359,10 +357,9 @@ def test_runs_of_another_task_lie_apart_from_the_benchmark_tasks(tmp_path, monke
     assert list(data["results"]) == ["sac"] and data["results"]["sac"]["curves"][0] == {
         "env_steps": [10_000, 100_000], "mean_return": [300.0, 300.0]}
     # BENCHMARKS.md shows it under the other tasks, beside the paper's table and DrQ's figure for reacher-easy
-    from zoo_scripts import benchmarks_md
 
     (tmp_path / "sample_efficiency_cartpole-swingup.json").write_text("{}")  # the benchmark task: its own section
-    rows = [line for line in benchmarks_md.other_tasks_section().splitlines() if line.startswith("| reacher")]
+    rows = [line for line in report_sections.other_tasks_section().splitlines() if line.startswith("| reacher")]
     assert rows == ["| reacher-easy | sac | 1 | 100k | 300.0 (1 seed) | 300.0 | RoboKoop (paper) 679 ± 300, "
                     "CURL (paper) 460 ± 65, To-KPM (paper) 238 ± 352, DrQ (its paper) 601 ± 213 |"]
 
@@ -372,13 +369,12 @@ def test_runs_of_the_paper_profile_lie_apart_from_the_cpu_profiles(tmp_path, mon
     runs/<experiment>_paper/ and publishes <experiment>_<task>_paper.json beside the CPU profile's file."""
     import argparse
 
-    from zoo_scripts import benchmarks_md
 
     commands = _experiments_without_training(tmp_path, monkeypatch)
     for profile, value in (("cpu", 150.0), ("paper", 400.0)):
-        folder = experiments.run_dir("sample_efficiency", "sac", 0, "cartpole-swingup", profile) / "sac" / "RoboKoop-cartpole-swingup-v0_1"
+        folder = run_results.run_dir("sample_efficiency", "sac", 0, "cartpole-swingup", profile) / "sac" / "RoboKoop-cartpole-swingup-v0_1"
         if profile == "paper":
-            experiments.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, profile, 10_000, 10)
+            runner.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, profile, 10_000, 10)
             [cmd] = commands
             assert cmd[cmd.index("-f") + 1] == str(tmp_path / "runs" / "sample_efficiency_paper" / "sac" / "seed0")
             assert cmd[cmd.index("-conf") + 1].endswith("sac_cartpole-swingup_paper.yml")
@@ -390,18 +386,17 @@ def test_runs_of_the_paper_profile_lie_apart_from_the_cpu_profiles(tmp_path, mon
     for name, value in (("sample_efficiency_cartpole-swingup", 150.0), ("sample_efficiency_cartpole-swingup_paper", 400.0)):
         data = json.loads((tmp_path / f"{name}.json").read_text())
         assert data["results"]["sac"]["final_mean"] == value and data["profile"] == ("cpu" if value == 150.0 else "paper")
-    rows = [line for line in benchmarks_md.other_tasks_section().splitlines() if line.startswith("| cartpole")]
+    rows = [line for line in report_sections.other_tasks_section().splitlines() if line.startswith("| cartpole")]
     assert [row.split(" | ")[:5] for row in rows] == [["| cartpole-swingup (paper profile)", "sac", "1", "100k", "400.0 (1 seed)"]]
 
 
 def test_summary_publishes_both_experiments_with_the_papers_numbers_beside_ours(tmp_path, monkeypatch):
     from zoo_scripts import benchmarks_md
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
-    monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
-    default_run = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(paths, "ROOT", tmp_path)
+    default_run = registry.SAME_RUN["sample_efficiency", "robokoop"][1]
     for experiment, variant, value in [("sample_efficiency", "robokoop-shared", 7.0), ("init_ablation", "init-learnable-random", 3.0),
                                        ("sample_efficiency", default_run, 5.0)]:
         folder = tmp_path / "runs" / experiment / variant / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
@@ -439,8 +434,9 @@ def test_the_provenance_table_names_a_torch_version_every_run_shares_once(tmp_pa
     column, and a row per version."""
     from zoo_scripts import benchmarks_md
 
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
-    monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(paths, "ROOT", tmp_path)
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
     part = {"commit": "abc1234", "cpu": "CPU A", "native_bf16": True, "bf16": False, "threads": 1, "load_1min": 0.5}
 
     def table(torch_versions):
@@ -464,8 +460,9 @@ def test_the_provenance_table_names_a_torch_version_every_run_shares_once(tmp_pa
 def test_the_provenance_table_gives_the_range_of_the_loads_its_runs_started_under(tmp_path, monkeypatch):
     from zoo_scripts import benchmarks_md
 
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
-    monkeypatch.setattr(benchmarks_md, "ROOT", tmp_path)
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(paths, "ROOT", tmp_path)
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
     part = {"commit": "abc1234", "cpu": "CPU A", "native_bf16": False, "torch": "2.13.0+cpu", "threads": 1}
     for seed, loads in enumerate([[1.25, 0.5], [2.0]]):  # a resumed seed has a part per start
         folder = tmp_path / "runs" / "sample_efficiency" / "one" / f"seed{seed}"
@@ -482,9 +479,9 @@ def test_a_run_of_one_variant_republishes_the_current_arms(tmp_path, monkeypatch
     as) and ``sac``, not only the variants found as folders or named on the command line."""
     import argparse
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(run_results, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
     for variant, value in [("per-loss-encoder", 5.0), ("sac", 4.0), ("drq-k2", 6.0)]:
         folder = tmp_path / "runs" / "ladder" / variant / "seed0" / variant / "RoboKoop-cartpole-swingup-state-v0_1"
         folder.mkdir(parents=True)
@@ -502,11 +499,11 @@ def test_a_run_of_one_seed_republishes_every_seed_found(tmp_path, monkeypatch):
     and the seed 3 found on disk, not only the seed named on the command line."""
     import argparse
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
-    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
-    robokoop_run = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]  # the run folder the robokoop arm reads
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(run_results, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(run_results, "plot_curves", lambda *a, **k: None)
+    robokoop_run = registry.SAME_RUN["sample_efficiency", "robokoop"][1]  # the run folder the robokoop arm reads
     for variant, seeds in [(robokoop_run, [0, 1, 3]), ("batch-128", [0, 1, 2])]:
         for seed in seeds:
             folder = tmp_path / "runs" / "sample_efficiency" / variant / f"seed{seed}" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
@@ -561,13 +558,13 @@ def test_retargeting_reports_every_goal_and_arm_and_the_true_state_lqr_reaches_e
 
 def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatch):
     """``sample-efficiency --variants robokoop`` resumes the runs that stand for it instead of starting new ones."""
-    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    monkeypatch.setattr(paths, "RUNS", tmp_path)
     commands = []
-    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
-    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
-    experiments.train("sample_efficiency", "robokoop", "cartpole-swingup", 1, 40_000, "cpu", 10_000, 10)
+    monkeypatch.setattr(runner.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(runner, "record_provenance", lambda *args: None)
+    runner.train("sample_efficiency", "robokoop", "cartpole-swingup", 1, 40_000, "cpu", 10_000, 10)
     folder = commands[0][commands[0].index("-f") + 1]
-    standing_in = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]
+    standing_in = registry.SAME_RUN["sample_efficiency", "robokoop"][1]
     assert standing_in != "robokoop"
     assert folder == str(tmp_path / "sample_efficiency" / standing_in / "seed1")
     assert not (tmp_path / "sample_efficiency" / "robokoop").exists()
@@ -582,15 +579,15 @@ def test_eigenspectrum_shows_the_default_arms_models_and_their_own_start(tmp_pat
     from sb3_robokoop import RoboKoop
     from sb3_robokoop.envs import make_dmc
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
     env = VecFrameStack(make_vec_env(lambda: make_dmc("cartpole-swingup", height=40, width=40, fast_render=True), n_envs=1), 3)
     model = RoboKoop("CnnPolicy", env, buffer_size=10, device="cpu",
                      policy_kwargs=dict(net_arch=[32], features_extractor_kwargs=dict(crop_size=36, features_dim=12, num_filters=8)))
     dynamics = model.policy.actor.dynamics
     with th.no_grad():
         dynamics.omega.add_(th.linspace(0.1, 0.6, 6))  # a learned spectrum, not the start
-    standing_in = experiments.SAME_RUN["sample_efficiency", "robokoop"][1]
+    standing_in = registry.SAME_RUN["sample_efficiency", "robokoop"][1]
     folder = tmp_path / "runs" / "sample_efficiency" / standing_in / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     folder.mkdir(parents=True)
     model.save(folder / "RoboKoop-cartpole-swingup-v0.zip")
@@ -617,11 +614,11 @@ def test_a_run_records_where_it_was_trained(tmp_path):
     from sb3_robokoop.precision import cpu_has_native_bf16, cpu_model_name
     from zoo_scripts import benchmarks_md
 
-    experiments.record_provenance(tmp_path, 1, False)
-    experiments.record_provenance(tmp_path, 2, True)
-    experiments.record_provenance(tmp_path, 2, "auto")
+    runner.record_provenance(tmp_path, 1, False)
+    runner.record_provenance(tmp_path, 2, True)
+    runner.record_provenance(tmp_path, 2, "auto")
     parts = json.loads((tmp_path / "provenance.json").read_text())
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=experiments.ROOT, capture_output=True, text=True).stdout.strip()
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=paths.ROOT, capture_output=True, text=True).stdout.strip()
     assert [part["threads"] for part in parts] == [1, 2, 2]
     assert [part["bf16"] for part in parts] == [False, True, cpu_has_native_bf16()[0]]
     assert all(part["commit"] == head and part["cpu"] == cpu_model_name() and part["torch"] == th.__version__ for part in parts)
@@ -652,12 +649,12 @@ def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_chec
     """``long-budget`` copies the 100k run's final checkpoint for the zoo to resume from, trains to 62 500 agent steps
     with evaluations every 6250 and checkpoints every 1250 (10k environment steps), and its curve is that run's
     evaluations followed by its own."""
-    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    monkeypatch.setattr(paths, "RUNS", tmp_path)
     commands = []
-    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
-    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
+    monkeypatch.setattr(runner.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(runner, "record_provenance", lambda *args: None)
     monkeypatch.setattr(experiments, "summarise", lambda *args: None)
-    run_name = experiments.SAME_RUN["long_budget", "robokoop"][1]
+    run_name = registry.SAME_RUN["long_budget", "robokoop"][1]
     contents = _finished_sample_efficiency_run(tmp_path, run_name, 0)
     experiments.main(["long-budget", "--threads", "1"])
     [cmd] = commands
@@ -673,7 +670,7 @@ def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_chec
     own = long_run / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
     own.mkdir(parents=True)
     np.savez(own / "evaluations.npz", timesteps=np.array([18_750, 25_000]), results=np.full((2, 10), 900.0))
-    joined = experiments.evaluations("long_budget", "robokoop", 0, "cartpole-swingup", "cpu")
+    joined = run_results.evaluations("long_budget", "robokoop", 0, "cartpole-swingup", "cpu")
     assert joined["timesteps"].tolist() == [*range(1250, 12_501, 1250), 18_750, 25_000]
     assert joined["results"][:, 0].tolist() == [12.5 * k for k in range(1, 11)] + [900.0, 900.0]
     # a second call resumes from the run's own checkpoints: nothing is copied over them again
@@ -684,18 +681,18 @@ def test_the_long_budget_continues_the_sample_efficiency_run_from_its_final_chec
 
 def test_the_long_budget_trains_from_the_start_without_the_100k_checkpoint(tmp_path, monkeypatch):
     """A fresh clone has the 100k run's evaluations but not its (untracked) checkpoint: the long run starts at 0."""
-    monkeypatch.setattr(experiments, "RUNS", tmp_path)
+    monkeypatch.setattr(paths, "RUNS", tmp_path)
     commands = []
-    monkeypatch.setattr(experiments.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
-    monkeypatch.setattr(experiments, "record_provenance", lambda *args: None)
-    run_name = experiments.SAME_RUN["long_budget", "robokoop"][1]
+    monkeypatch.setattr(runner.subprocess, "run", lambda cmd, **kwargs: commands.append(cmd))
+    monkeypatch.setattr(runner, "record_provenance", lambda *args: None)
+    run_name = registry.SAME_RUN["long_budget", "robokoop"][1]
     _finished_sample_efficiency_run(tmp_path, run_name, 1)
     for path in (tmp_path / "sample_efficiency" / run_name / "seed1" / "checkpoints").iterdir():
         path.unlink()
-    experiments.train("long_budget", "robokoop", "cartpole-swingup", 1, 500_000, "cpu", 50_000, 10)
+    runner.train("long_budget", "robokoop", "cartpole-swingup", 1, 500_000, "cpu", 50_000, 10)
     long_run = tmp_path / "long_budget" / run_name / "seed1"
     assert len(commands) == 1 and not (long_run / "checkpoints").exists() and not (long_run / "continued_from.json").exists()
-    assert experiments.evaluations("long_budget", "robokoop", 1, "cartpole-swingup", "cpu") is None
+    assert run_results.evaluations("long_budget", "robokoop", 1, "cartpole-swingup", "cpu") is None
 
 
 def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figures(tmp_path, monkeypatch):
@@ -703,12 +700,11 @@ def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figure
 
     from zoo_scripts import benchmarks_md
 
-    monkeypatch.setattr(experiments, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(experiments, "BENCH", tmp_path)
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
-    monkeypatch.setattr(experiments, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
-    monkeypatch.setattr(experiments, "plot_curves", lambda *a, **k: None)
-    run_name = experiments.SAME_RUN["long_budget", "robokoop"][1]
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(run_results, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(run_results, "plot_curves", lambda *a, **k: None)
+    run_name = registry.SAME_RUN["long_budget", "robokoop"][1]
     for name, scale in ((run_name, 1.0), ("an-earlier-default", 0.5)):
         folder = tmp_path / "runs" / "long_budget" / name / "seed0" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
         folder.mkdir(parents=True)
@@ -716,12 +712,12 @@ def test_the_long_budget_report_shows_every_50k_beside_the_published_500k_figure
                  results=scale * np.array([[400.0] * 10, [500.0] * 10, [510.0] * 10, [700.0] * 10]))
     (folder.parent.parent / "continued_from.json").write_text(json.dumps(  # the earlier default continues its 100k run
         {"experiment": "sample_efficiency", "variant": "an-earlier-default", "seed": 0, "agent_steps": 12_500}))
-    args = argparse.Namespace(env="cartpole-swingup", profile="cpu", **experiments.LONG_BUDGET_DEFAULTS, eval_episodes=10)
+    args = argparse.Namespace(env="cartpole-swingup", profile="cpu", **registry.LONG_BUDGET_DEFAULTS, eval_episodes=10)
     experiments.summarise("long_budget", ["robokoop"], args)
     data = json.loads((tmp_path / "long_budget_cartpole-swingup.json").read_text())
     assert data["published"] == {"DrQ (its paper)": [868, 10], "CURL (its paper)": [841, 45]}
     assert data["paper"]["RoboKoop (paper)"] == [874, 1.7]
-    section = benchmarks_md.long_budget_section()
+    section = report_sections.long_budget_section()
     assert "| arm | seed | 50k | 100k | 150k | 200k | 250k | 300k | 350k | 400k | 450k | 500k |" in section
     rows = [line for line in section.splitlines() if line.startswith("| ") and line[2:3] != "-" and "arm" not in line]
     assert rows[0] == "| robokoop | 0 | 400.0 | 500.0 | 700.0 |  |  |  |  |  |  |  |"  # the default first; 110k is no 50k mark
@@ -758,7 +754,7 @@ def test_the_contrastive_target_is_the_paired_curve_mean_difference_against_its_
                 "final_env_steps": [c["env_steps"][-1] for c in curves]}
 
     robokoop, contrastive = arm(range(6), 40.0, short=(5,)), arm([0, 1, 2, 3, 4, 5, 7], 0.0)
-    seeds, gap, error = experiments.paired_curve_mean_difference(robokoop, contrastive, 100_000)
+    seeds, gap, error = run_statistics.paired_curve_mean_difference(robokoop, contrastive, 100_000)
     differences = [np.mean(robokoop["curves"][s]["mean_return"]) - np.mean(contrastive["curves"][s]["mean_return"]) for s in range(5)]
     assert seeds == [0, 1, 2, 3, 4]
     assert gap == pytest.approx(np.mean(differences)) and error == pytest.approx(stats.sem(differences))

@@ -66,10 +66,10 @@ README_ARMS = {"robokoop": "robokoop", "contrastive": "contrastive", "sac": "sac
 
 def _published(row: str) -> tuple:
     """A published row's (mean, std) in experiments.py's tables, by the row's method and source cells."""
-    from zoo_scripts import experiments
+    from zoo_scripts import registry
 
     method, source = row
-    tables = {"its paper": experiments.PUBLISHED_100K, "the RoboKoop paper": experiments.PAPER_100K}
+    tables = {"its paper": registry.PUBLISHED_100K, "the RoboKoop paper": registry.PAPER_100K}
     key = f"{method} (its paper)" if source == "its paper" else f"{method} (paper)"
     return tables[source]["cartpole-swingup"][key]
 
@@ -149,13 +149,13 @@ def test_benchmarks_md_is_what_the_report_builds_from_the_committed_results(tmp_
 def test_a_score_averages_only_the_seeds_that_reached_the_budget():
     """Two seeds at 100k and one stopped at 60k: the score is the two's mean ± population std (by hand: 675.0 ± 25.0),
     the stopped seed shown apart with the steps it reached; with none at the budget, only the stopped ones."""
-    from zoo_scripts.benchmarks_md import _iqm, _score
+    from zoo_scripts.report_cells import iqm_cell, score
 
     def curve(steps, last):
         return {"env_steps": [10_000, steps], "mean_return": [50.0, last]}
 
     row = {"seeds": [0, 1, 2], "curves": [curve(100_000, 700.0), curve(100_000, 650.0), curve(60_000, 400.0)]}
-    assert _score(row, 100_000) == "675.0 ± 25.0; stopped: 400.0 at 60k"
-    assert _iqm(row, 100_000).startswith("675.0")
-    assert _score({"seeds": [2], "curves": [curve(60_000, 400.0)]}, 100_000) == "stopped: 400.0 at 60k"
-    assert _score({"seeds": [0], "curves": [curve(100_000, 700.0)]}, 100_000) == "700.0 (1 seed)"
+    assert score(row, 100_000) == "675.0 ± 25.0; stopped: 400.0 at 60k"
+    assert iqm_cell(row, 100_000).startswith("675.0")
+    assert score({"seeds": [2], "curves": [curve(60_000, 400.0)]}, 100_000) == "stopped: 400.0 at 60k"
+    assert score({"seeds": [0], "curves": [curve(100_000, 700.0)]}, 100_000) == "700.0 (1 seed)"

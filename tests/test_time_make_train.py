@@ -57,9 +57,9 @@ def test_a_new_timing_replaces_the_same_cpu_and_commit_only(tmp_path):
 def test_the_targets_judge_each_cpu_by_its_latest_timing(tmp_path, monkeypatch):
     """Timed in the order A 61.0, B 70.0, A 59.5: the targets say A met (59.5) and B missed, and the table shows the
     same two timings; the older A row is gone from both."""
-    from zoo_scripts import benchmarks_md
+    from zoo_scripts import benchmarks_md, paths, report_sections
 
-    monkeypatch.setattr(benchmarks_md, "BENCH", tmp_path)
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
     for cpu, commit, minutes in [("A", "1", 61.0), ("B", "1", 70.0), ("A", "2", 59.5)]:
         add_record({"cpu": cpu, "commit": commit, "native_bf16": False, "train_min": minutes}, tmp_path / "make_train.json")
     rows = [line for line in benchmarks_md.targets_section(None, None).splitlines() if "make train" in line]
@@ -69,6 +69,6 @@ def test_the_targets_judge_each_cpu_by_its_latest_timing(tmp_path, monkeypatch):
         add_record({"cpu": cpu, "commit": commit, "native_bf16": False, "train_min": minutes, "cores": 2, "load_1min_at_start": 1.0,
                     "setup_s": 60.0, "evaluations": [{"mean": 100.0}], "final": 100.0, "curve_mean": 100.0},
                    tmp_path / "make_train.json")
-    table = [line for line in benchmarks_md.make_train_section().splitlines() if line.startswith(("| A ", "| B "))]
+    table = [line for line in report_sections.make_train_section().splitlines() if line.startswith(("| A ", "| B "))]
     assert sorted((line.split(" | ")[0], line.split(" | ")[3], line.split(" | ")[6]) for line in table) == [
         ("| A", "2", "59.5"), ("| B", "1", "70.0")]

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from zoo_scripts import experiments
+from zoo_scripts import model_evaluation, registry, run_results
 
 
 def action_spread(model, task: str, steps: int, seed: int) -> np.ndarray:
     """The deterministic first action dimension at each of ``steps`` agent steps of one episode."""
-    env = experiments.perturbed_env(task, "none", None, model.observation_space.shape[-1], seed=seed)
+    env = model_evaluation.perturbed_env(task, "none", None, model.observation_space.shape[-1], seed=seed)
     obs, actions, rng = env.reset(), [], np.random.default_rng(seed)
     for t in range(steps):
         action, _ = model.predict(obs, deterministic=True)
@@ -35,17 +35,17 @@ def action_spread(model, task: str, steps: int, seed: int) -> np.ndarray:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="cartpole-swingup", choices=sorted(experiments.ACTION_REPEAT))
-    parser.add_argument("--variants", nargs="+", default=experiments.COMPARED, choices=experiments.COMPARED)
+    parser.add_argument("--env", default="cartpole-swingup", choices=sorted(registry.ACTION_REPEAT))
+    parser.add_argument("--variants", nargs="+", default=registry.COMPARED, choices=registry.COMPARED)
     parser.add_argument("--seed", type=int, default=0, help="the training run's seed (its model is read)")
     parser.add_argument("--steps", type=int, default=125, help="agent steps of the episode (cartpole: 125 = one episode)")
     args = parser.parse_args(argv)
     for variant in args.variants:
-        path = experiments.final_model("sample_efficiency", variant, args.seed, args.env, "cpu")
+        path = run_results.final_model("sample_efficiency", variant, args.seed, args.env, "cpu")
         if path is None:
-            print(f"{variant:12s} no finished model under {experiments.run_dir('sample_efficiency', variant, args.seed, args.env, 'cpu')}")
+            print(f"{variant:12s} no finished model under {run_results.run_dir('sample_efficiency', variant, args.seed, args.env, 'cpu')}")
             continue
-        model = experiments.load_trained(variant, path)
+        model = model_evaluation.load_trained(variant, path)
         actions = action_spread(model, args.env, args.steps, seed=5)
         print(f"{variant:12s} action mean {actions.mean():+.3f} std {actions.std():.3f} "
               f"min {actions.min():+.3f} max {actions.max():+.3f}", flush=True)

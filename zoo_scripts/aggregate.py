@@ -4,7 +4,7 @@ Each task's score is the return at the budget divided by DrQ's published 100k fi
 level), so tasks of different return scales weigh alike. rliable's stratified bootstrap wants the same number of
 runs on every task: the aggregate takes the first ``runs_per_task`` seeds that reached the budget on each task, the
 fewest any task and arm has, and says how many. Per task it also gives the paired curve-mean difference of the two
-arms (``experiments.paired_curve_mean_difference``), which uses each task's own seeds.
+arms (``run_statistics.paired_curve_mean_difference``), which uses each task's own seeds.
 
     python zoo_scripts/experiments.py report   # writes benchmarks/aggregate.json and BENCHMARKS.md's "Across tasks"
 """
@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from zoo_scripts.experiments import BENCH, PUBLISHED_100K, paired_curve_mean_difference
+from zoo_scripts import paths
+from zoo_scripts.registry import PUBLISHED_100K
+from zoo_scripts.run_statistics import paired_curve_mean_difference
 
 TASKS = ("cartpole-swingup", "reacher-easy", "walker-walk", "cheetah-run", "ball_in_cup-catch")
 ARMS = ("robokoop", "contrastive")
@@ -29,8 +31,10 @@ def finals_at_budget(row: dict, budget: int) -> dict[int, float]:
     return {seed: curve["mean_return"][-1] for seed, curve in zip(row["seeds"], row["curves"]) if curve["env_steps"][-1] >= budget}
 
 
-def task_results(bench: Path = BENCH) -> dict[str, dict]:
-    """The sample-efficiency result file of each task that has both arms, by task."""
+def task_results(bench: Path | None = None) -> dict[str, dict]:
+    """The sample-efficiency result file of each task that has both arms, by task, from ``bench`` (default: the
+    repository's ``benchmarks/``)."""
+    bench = paths.BENCH if bench is None else bench
     out = {}
     for task in TASKS:
         path = bench / f"sample_efficiency_{task}.json"

@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env import VecTransposeImage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from sb3_robokoop import RoboKoop
-from zoo_scripts import experiments
+from zoo_scripts import model_evaluation, paths, registry
 
 STATE_NAMES = ["cart x", "cos angle", "sin angle", "cart velocity", "angular velocity"]
 #: Ridge strength relative to the mean eigenvalue of the standardised features' Gram matrix.
@@ -41,7 +41,7 @@ def cartpole_state(physics) -> np.ndarray:
 def rollouts(model: RoboKoop, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Observations (N, C, H, W), states (N, 5) and episode indices (N,) of ``episodes`` stochastic episodes."""
     size = model.observation_space.shape[-1]
-    env = VecTransposeImage(experiments.perturbed_env("cartpole-swingup", "none", None, size, seed=seed))
+    env = VecTransposeImage(model_evaluation.perturbed_env("cartpole-swingup", "none", None, size, seed=seed))
     physics = env.venv.venv.envs[0].unwrapped.physics
     observations, states, episode_of = [], [], []
     for episode in range(episodes):
@@ -83,7 +83,7 @@ def probe_r2(features: np.ndarray, targets: np.ndarray, train: np.ndarray) -> np
 
 def label(path: Path, model: RoboKoop) -> str:
     """``<variant> seed <k>, <N>k env steps`` for a model inside benchmarks/runs, else the file's name."""
-    steps = f"{model.num_timesteps * experiments.ACTION_REPEAT['cartpole-swingup'] // 1000}k env steps"
+    steps = f"{model.num_timesteps * registry.ACTION_REPEAT['cartpole-swingup'] // 1000}k env steps"
     parts = path.resolve().parts
     if "runs" in parts and len(parts) > parts.index("runs") + 3 and parts[parts.index("runs") + 3].startswith("seed"):
         variant, seed = parts[parts.index("runs") + 2], parts[parts.index("runs") + 3][len("seed"):]
@@ -95,12 +95,12 @@ def probe(path: Path, episodes: int, seed: int) -> dict:
     model = RoboKoop.load(path, device="cpu")
     observations, states, episode_of = rollouts(model, episodes, seed)
     train = episode_of < episodes // 2
-    result = {"model": experiments._shown(path), "label": label(path, model), "samples": len(states), "episodes": episodes,
+    result = {"model": paths.shown(path), "label": label(path, model), "samples": len(states), "episodes": episodes,
               "r2": {}}
     for name, values in latents(model, observations).items():
         result["r2"][name] = dict(zip(STATE_NAMES, probe_r2(values, states, train).round(3).tolist()))
     th.manual_seed(seed)
-    env = experiments.perturbed_env("cartpole-swingup", "none", None, model.observation_space.shape[-1], seed=seed)
+    env = model_evaluation.perturbed_env("cartpole-swingup", "none", None, model.observation_space.shape[-1], seed=seed)
     fresh = RoboKoop("CnnPolicy", env, policy_kwargs=model.policy_kwargs, device="cpu", seed=seed, buffer_size=10)
     result["r2"]["z at initialisation"] = dict(zip(STATE_NAMES, probe_r2(latents(fresh, observations)["z (encoder)"], states,
                                                                          train).round(3).tolist()))

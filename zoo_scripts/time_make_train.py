@@ -25,13 +25,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from zoo_scripts import experiments  # noqa: E402
+from zoo_scripts import registry, runner  # noqa: E402
 
 RECORDS = ROOT / "benchmarks" / "make_train.json"
 #: SB3's EvalCallback line, printed by the zoo at each evaluation.
 EVAL_LINE = re.compile(r"Eval num_timesteps=(\d+), episode_reward=(-?[\d.]+) \+/- ([\d.]+)")
 #: The action repeat of `make train`'s task: the evaluations are printed in agent steps.
-ACTION_REPEAT = experiments.ACTION_REPEAT["cartpole-swingup"]
+ACTION_REPEAT = registry.ACTION_REPEAT["cartpole-swingup"]
 
 
 def parse_evaluations(log_text: str) -> list[dict]:
@@ -81,7 +81,7 @@ def time_fresh_clone() -> dict:
     setup_s = _timed(["make", "setup"], clone, log)
     train_s = _timed(["make", "train"], clone, log)
     print(f"log: {log}")
-    return build_record(log.read_text(errors="replace"), round(setup_s, 1), train_s, load, experiments.current_commit(clone))
+    return build_record(log.read_text(errors="replace"), round(setup_s, 1), train_s, load, runner.current_commit(clone))
 
 
 def main() -> None:
@@ -98,7 +98,7 @@ def main() -> None:
         if args.train_s is None or args.train_s <= 0:
             parser.error("--log needs --train-s, the positive wall seconds of `make train`")
         record = build_record(args.log.read_text(errors="replace"), args.setup_s, args.train_s, args.load,
-                              args.commit or experiments.current_commit())
+                              args.commit or runner.current_commit())
     add_record(record)
     print(json.dumps({k: v for k, v in record.items() if k != "evaluations"}, indent=1))
 

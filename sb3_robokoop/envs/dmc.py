@@ -47,8 +47,8 @@ class DMCPixels(gym.Env):
         frames are dm-control's standard quality.
     :param shadow_size: side in pixels of the shadow map MuJoCo renders every frame (None: the
         model's own, 2048 in the suite). The shadow pass at 2048 x 2048 is most of a small
-        frame's cost on a CPU renderer (llvmpipe); at 1024 a 72 px cartpole frame renders
-        1.45x faster with 0.005-0.1% of the pixels changed, all on shadow edges (docs/performance.md).
+        frame's cost on a CPU renderer (llvmpipe); 1024 renders faster and changes a few pixels on
+        shadow edges (docs/performance.md).
     :param render_mode: only ``"rgb_array"`` (the observation itself) is supported.
     :param observation: ``"pixels"`` (``uint8`` frames) or ``"state"`` (the flattened
         observation dict; ``render()`` still draws the camera view for videos).
@@ -113,9 +113,9 @@ class DMCPixels(gym.Env):
     def _draw(self) -> np.ndarray:
         """The camera's view of the physics as it is now: a new ``(height, width, 3)`` uint8 array.
 
-        One dm-control ``Camera`` draws every frame. ``physics.render`` builds a new one per call,
-        and building its scene (``MjvScene``) cost 3.2 ms of an 18.1 ms 72 px frame on a CPU renderer
-        (``benchmark_compute.py --render``, ``benchmarks/render.json``). The frames are the same pixel for pixel.
+        One dm-control ``Camera`` draws every frame. ``physics.render`` builds a new one per call, and
+        building its scene (``MjvScene``) is a sizeable part of a small frame's cost on a CPU renderer
+        (docs/performance.md). The frames are the same pixel for pixel.
         """
         if self._camera is None:
             from dm_control.mujoco import Camera
@@ -136,12 +136,21 @@ class DMCPixels(gym.Env):
         return self._last_state.copy()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode, as Gymnasium's ``reset``; returns the first frame and the info.
+
+        :param seed: seeds the task's random start, as in Gymnasium.
+        :param options: unused; accepted for Gymnasium's interface.
+        """
         super().reset(seed=seed)
         # shimmy reseeds the task's RandomState from this seed: same seed, same start.
         state, _ = self._env.reset(seed=int(seed)) if seed is not None else self._env.reset()
         return self._observe(state), {}
 
     def step(self, action: np.ndarray):
+        """Apply ``action`` for ``action_repeat`` physics steps, summing their rewards, as Gymnasium's ``step``.
+
+        :param action: the action in the task's bounds.
+        """
         action = np.asarray(action, dtype=np.float64)
         total_reward = 0.0
         terminated = truncated = False
@@ -154,6 +163,7 @@ class DMCPixels(gym.Env):
         return self._observe(state), total_reward, bool(terminated), bool(truncated), dict(info)
 
     def render(self) -> np.ndarray | None:
+        """The current frame (H, W, 3) uint8, as the observation shows it."""
         if self.render_mode is None:
             return None
         return self._last_frame if self._last_frame is not None else self._render_frame()
@@ -249,7 +259,10 @@ class DMCPixels(gym.Env):
                 "np_random": self.np_random}
 
     def set_state(self, state: dict[str, Any]) -> None:
-        """Restore a :meth:`get_state` snapshot; the episode then continues exactly as it would have."""
+        """Restore a :meth:`get_state` snapshot; the episode then continues exactly as it would have.
+
+        :param state: the snapshot.
+        """
         import mujoco
 
         physics, dm_env = self.physics, self._env._env
@@ -260,6 +273,7 @@ class DMCPixels(gym.Env):
         self._last_frame, self._last_state, self.np_random = state["last_frame"], state.get("last_state"), state["np_random"]
 
     def close(self) -> None:
+        """Release the renderer."""
         if self._camera is not None:
             self._camera.scene.free()
             self._camera = None
@@ -270,6 +284,8 @@ def make_dmc(env_id: str, **kwargs: Any) -> DMCPixels:
     """Build ``DMCPixels`` from a ``"domain-task"`` name, e.g. ``make_dmc("walker-walk")``.
 
     The paper's tasks get the benchmark's action repeat unless ``action_repeat`` is given.
+
+    :param env_id: the ``"domain-task"`` name of a dm-control task (``PAPER_TASKS`` or any other of the suite).
     """
     if not isinstance(env_id, str) or "-" not in env_id:
         raise ValueError(f"env_id must look like 'domain-task' (e.g. 'cartpole-swingup'), got {env_id!r}")

@@ -37,6 +37,8 @@ class LinearPointMass(gym.Env):
     :param show_goal: draw the goal's marker in the frames. ``False`` leaves the mass alone in
         them, so the goal reaches a pixel agent only through ``goal_image()`` (the re-targeting
         experiment, where the frames must not depend on the goal).
+
+    :param render_mode: ``"rgb_array"`` (the frames the pixel observation shows) or None.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -85,7 +87,10 @@ class LinearPointMass(gym.Env):
         self._t = 0
 
     def optimal_action(self, state: np.ndarray | None = None) -> np.ndarray:
-        """The infinite-horizon LQR control ``-K (s - s_goal)`` on the true state, clipped to the bounds."""
+        """The infinite-horizon LQR control ``-K (s - s_goal)`` on the true state, clipped to the bounds.
+
+        :param state: the true state (x, y, vx, vy) (default: the current one).
+        """
         s = self.state if state is None else np.asarray(state, dtype=np.float64)
         return np.clip(-self.K @ (s - self.goal_state), -1.0, 1.0).astype(np.float32)
 
@@ -112,17 +117,29 @@ class LinearPointMass(gym.Env):
 
         The marker stays where this env draws it, so ``goal_image(g)`` is what this env's camera would
         show with the mass resting at ``g``.
+
+        :param goal: the goal position (default: this env's goal).
         """
         position = self.goal if goal is None else np.asarray(goal, dtype=np.float64)
         return self._render_state(np.concatenate([position, np.zeros(2)]))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode at a random position at rest, as Gymnasium's ``reset``.
+
+        :param seed: seeds the start, as in Gymnasium.
+        :param options: unused; accepted for Gymnasium's interface.
+        """
         super().reset(seed=seed)
         self.state = np.concatenate([self.np_random.uniform(-1.0, 1.0, 2), np.zeros(2)])
         self._t = 0
         return self._obs(), {}
 
     def step(self, action: np.ndarray):
+        """One step of the damped point mass under ``action``, as Gymnasium's ``step``; the reward is
+        ``exp(-(e^T Q e + u^T R u))`` of the state's error ``e`` from the goal state.
+
+        :param action: the force (2,) in [-1, 1].
+        """
         u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         error = self.state - self.goal_state
         cost = float(error @ self.Q @ error + u @ self.R @ u)
@@ -132,6 +149,7 @@ class LinearPointMass(gym.Env):
         return self._obs(), float(np.exp(-cost)), False, self._t >= self.max_steps, info
 
     def render(self) -> np.ndarray | None:
+        """The current frame (H, W, 3) uint8."""
         return None if self.render_mode is None else self._render_state(self.state)
 
     def get_state(self) -> dict[str, Any]:
@@ -139,5 +157,8 @@ class LinearPointMass(gym.Env):
         return {"state": self.state.copy(), "t": self._t, "np_random": self.np_random}
 
     def set_state(self, state: dict[str, Any]) -> None:
-        """Restore a :meth:`get_state` snapshot."""
+        """Restore a :meth:`get_state` snapshot.
+
+        :param state: the snapshot.
+        """
         self.state, self._t, self.np_random = state["state"].copy(), state["t"], state["np_random"]

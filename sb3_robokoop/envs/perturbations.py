@@ -35,6 +35,7 @@ class GaussianPixelNoise(_FramePerturbation):
     """Zero-mean Gaussian noise added to every pixel.
 
     :param std: standard deviation in units of full intensity (1.0 = 255 levels), in [0, 1].
+    :param env: the pixel environment (uint8 frames) to perturb.
     """
 
     def __init__(self, env: gym.Env, std: float = 0.1) -> None:
@@ -44,6 +45,10 @@ class GaussianPixelNoise(_FramePerturbation):
         self.std = float(std)
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
+        """The frame with noise added, rounded to the nearest grey level and clipped to [0, 255].
+
+        :param observation: the uint8 frame.
+        """
         noise = self.rng.normal(0.0, self.std * 255.0, observation.shape)
         return np.clip(np.rint(observation + noise), 0, 255).astype(np.uint8)  # to nearest: a cast alone rounds down
 
@@ -59,6 +64,7 @@ class Rain(_FramePerturbation):
     :param length: streak length in pixels.
     :param slant: horizontal pixels per vertical pixel of a streak.
     :param intensity: blend weight of the streak colour, in (0, 1].
+    :param env: the pixel environment (uint8 frames) to perturb.
     """
 
     LEVELS = {"low": 0.0125, "medium": 0.03, "high": 0.075}
@@ -78,7 +84,11 @@ class Rain(_FramePerturbation):
         self.density, self.length, self.slant, self.intensity = float(density), int(length), float(slant), float(intensity)
 
     def rain_mask(self, height: int, width: int) -> np.ndarray:
-        """A boolean ``(H, W)`` mask of the streak pixels for one frame."""
+        """A boolean ``(H, W)`` mask of the streak pixels for one frame.
+
+        :param height: the frame's height in pixels.
+        :param width: the frame's width in pixels.
+        """
         n_drops = self.rng.binomial(height * width, self.density)
         rows = self.rng.integers(-self.length, height, n_drops)
         cols = self.rng.integers(0, width, n_drops)
@@ -91,6 +101,10 @@ class Rain(_FramePerturbation):
         return mask
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
+        """The frame with this step's streaks blended in.
+
+        :param observation: the uint8 frame.
+        """
         mask = self.rain_mask(*observation.shape[:2])
         out = observation.astype(np.float32)
         out[mask] = (1 - self.intensity) * out[mask] + self.intensity * 220.0
@@ -112,6 +126,8 @@ class CameraJerk(_FramePerturbation):
         100-pixel frame.
     :param task: ``"<domain>-<task>"`` whose calibration the named levels use; default: the
         wrapped ``DMCPixels``' own task (``LEVELS`` for an env that is not one).
+
+    :param env: the pixel environment (uint8 frames) to perturb.
     """
 
     LEVELS = {"low": (0.5, 0.75), "medium": (9.0, 9.0), "high": (50.0, 90.0)}
@@ -145,6 +161,10 @@ class CameraJerk(_FramePerturbation):
         self.max_shift, self.max_rotation = float(shift), float(rotation)
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
+        """The frame shifted and rotated by this step's random draw.
+
+        :param observation: the uint8 frame.
+        """
         height, width = observation.shape[:2]
         scale = height / 100.0
         dy, dx = self.rng.uniform(-self.max_shift, self.max_shift, 2) * scale
@@ -166,6 +186,7 @@ class ExternalForce(gym.ActionWrapper):
     The paper's external disturbance ``F ~ Uniform(a_min, a_max)`` applied with probability p.
 
     :param p: probability in [0, 1].
+    :param env: the environment whose actions are replaced.
     """
 
     def __init__(self, env: gym.Env, p: float = 0.1) -> None:
@@ -179,11 +200,20 @@ class ExternalForce(gym.ActionWrapper):
         self.forced_steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Reset the env and, on a seeded reset, the draw of replacements.
+
+        :param seed: as in Gymnasium's ``reset``.
+        :param options: as in Gymnasium's ``reset``.
+        """
         if seed is not None:
             self.rng = np.random.default_rng(seed)
         return super().reset(seed=seed, options=options)
 
     def action(self, action: np.ndarray) -> np.ndarray:
+        """The agent's action, or with probability ``p`` a uniform random one in the bounds.
+
+        :param action: the agent's action.
+        """
         if self.rng.random() < self.p:
             self.forced_steps += 1
             space = self.action_space

@@ -62,6 +62,12 @@ class LQRCost(nn.Module):
     """Learnable positive diagonal Q (2n) and R (m), as ``exp`` of clamped logs.
 
     The logs are clamped to [log 1e-6, log 1e6] so extreme costs stay finite.
+
+    :param state_dim: the dimension of the latent state (2n).
+    :param action_dim: m, the action's dimension.
+    :param q_init: the initial diagonal of Q.
+    :param r_init: the initial diagonal of R.
+    :param horizon: the LQR's horizon T (the Riccati recursion's steps).
     """
 
     def __init__(self, state_dim: int, action_dim: int, q_init: float = 1.0, r_init: float = 1.0, horizon: int = 5) -> None:
@@ -81,4 +87,10 @@ class LQRCost(nn.Module):
         return self.log_r.clamp(*LOG_COST_BOUNDS).exp()
 
     def gains(self, a_op, b: th.Tensor, goal: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``(K_0, k_0)`` of the finite-horizon LQR that drives the latent to ``goal``: ``u = -K_0 z + k_0``.
+
+        :param a_op: A, as a ``BlockDiagonalOperator`` or ``DenseOperator``.
+        :param b: B (2n, m).
+        :param goal: the goal latent (2n,).
+        """
         return riccati_gains(a_op, b, self.q, self.r, goal, self.horizon)

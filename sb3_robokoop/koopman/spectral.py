@@ -43,13 +43,19 @@ CUMSUM_FLOAT32_GROWTH, CUMSUM_MAX_GROWTH = 5.0, 30.0
 
 
 def real_to_complex(z: th.Tensor) -> th.Tensor:
-    """``[Re, Im]`` (..., 2n) -> complex (..., n)."""
+    """``[Re, Im]`` (..., 2n) -> complex (..., n).
+
+    :param z: the real latent ``[Re, Im]`` (..., 2n).
+    """
     n = z.shape[-1] // 2
     return th.complex(z[..., :n].float(), z[..., n:].float())
 
 
 def complex_to_real(z: th.Tensor) -> th.Tensor:
-    """complex (..., n) -> ``[Re, Im]`` (..., 2n)."""
+    """complex (..., n) -> ``[Re, Im]`` (..., 2n).
+
+    :param z: the complex latent (..., n).
+    """
     return th.cat([z.real, z.imag], dim=-1)
 
 
@@ -68,8 +74,8 @@ class SpectralKoopman(nn.Module):
     :param dt_init: initial zero-order-hold step; ``None`` means 1/n, which spreads the
         discrete angles omega_j*dt evenly over (0, pi] (docs/choices.md).
     :param dt_range: the learnable dt stays within ``[dt_init / dt_range, dt_init * dt_range]``
-        (a sigmoid in log space). Unbounded, dt collapsed from 1/128 to 1e-4 in 100k steps of
-        cartpole, which folds every eigenvalue onto 1 (BENCHMARKS.md); default 2.
+        (a sigmoid in log space), so that dt cannot collapse and fold every eigenvalue onto 1
+        (docs/choices.md); default 2.
     :param control: how the control embedding is parametrised. ``"continuous"``: ``L`` is the
         continuous-time input matrix, ``L_bar = (exp(dt lambda) - 1) / lambda * L`` is about
         ``dt L``, with ``L`` uniform in ``+-1/sqrt(m)`` (CURL's linear init; default). ``"per_step"``:
@@ -81,6 +87,8 @@ class SpectralKoopman(nn.Module):
     :param rollout: ``"cumsum"``, ``"vandermonde"`` (Toeplitz product), ``"fft"``, or ``"auto"``
         (cumsum while its rescaling stays well conditioned, else FFT beyond ``fft_threshold``
         steps and Toeplitz below).
+
+    :param fft_threshold: the rollout length from which ``rollout="auto"`` convolves by FFT instead of directly.
     """
 
     def __init__(
@@ -145,6 +153,7 @@ class SpectralKoopman(nn.Module):
         return th.exp(self.log_dt_init + self.log_dt_range * (2 * th.sigmoid(self.raw_dt) - 1))
 
     def continuous_eigenvalues(self) -> th.Tensor:
+        """``mu + j omega`` of each mode (complex, n)."""
         return th.complex(self.mu, self.omega)
 
     def discretize(self) -> tuple[th.Tensor, th.Tensor]:
@@ -156,6 +165,7 @@ class SpectralKoopman(nn.Module):
         return lam_bar, hold.unsqueeze(-1) * control
 
     def discrete_eigenvalues(self) -> np.ndarray:
+        """``exp((mu + j omega) dt)`` of each mode (complex, n), as a NumPy array."""
         with th.no_grad():
             return self.discretize()[0].cpu().numpy()
 
@@ -165,7 +175,11 @@ class SpectralKoopman(nn.Module):
         return BlockDiagonalOperator(lam_bar.real, lam_bar.imag), complex_to_real(control.transpose(0, 1)).transpose(0, 1)
 
     def step(self, z: th.Tensor, u: th.Tensor) -> th.Tensor:
-        """One step ``z' = A z + B u`` in the real view."""
+        """One step ``z' = A z + B u`` in the real view.
+
+        :param z: the latents (B, 2n).
+        :param u: the actions (B, m).
+        """
         lam_bar, control = self.discretize()
         return complex_to_real(lam_bar * real_to_complex(z) + u.float().to(control.dtype) @ control.transpose(0, 1))
 
@@ -175,7 +189,10 @@ class SpectralKoopman(nn.Module):
 
     def resolved_rollout_method(self, tau: int) -> str:
         """The method ``rollout`` uses for ``tau`` steps: ``rollout_method``, or for ``"auto"`` cumsum while its
-        rescaling stays within exp(CUMSUM_MAX_GROWTH), then the FFT past ``fft_threshold`` steps, else Toeplitz."""
+        rescaling stays within exp(CUMSUM_MAX_GROWTH), then the FFT past ``fft_threshold`` steps, else Toeplitz.
+
+        :param tau: the number of steps.
+        """
         if self.rollout_method != "auto":
             return self.rollout_method
         if self._cumsum_growth(tau) <= CUMSUM_MAX_GROWTH:
@@ -186,6 +203,9 @@ class SpectralKoopman(nn.Module):
         """Predict ``z_{t+1..t+tau}`` from ``z_t`` (B, 2n) and ``u_{t..t+tau-1}`` (B, tau, m).
 
         Returns (B, tau, 2n) real. No Python loop over the horizon.
+
+        :param z0: the start latents (B, 2n).
+        :param actions: the actions (B, tau, m).
         """
         tau = actions.shape[1]
         lam = self.continuous_eigenvalues()
@@ -213,6 +233,7 @@ class SpectralKoopman(nn.Module):
         return complex_to_real(free + forced)
 
     def extra_repr(self) -> str:
+        """The modes, action size, initialisations and rollout method, for ``print(model)``."""
         return (f"n_modes={self.n_modes}, action_dim={self.action_dim}, mu_init={self.mu_init}, omega_init={self.omega_init}, "
                 f"control={self.control}")
 
@@ -231,7 +252,11 @@ def causal_convolution_toeplitz(kernel: th.Tensor, signal: th.Tensor) -> th.Tens
 
 
 def causal_convolution_fft(kernel: th.Tensor, signal: th.Tensor) -> th.Tensor:
-    """The same causal convolution by FFT, zero-padded to avoid wrap-around: O(n tau log tau)."""
+    """The same causal convolution by FFT, zero-padded to avoid wrap-around: O(n tau log tau).
+
+    :param kernel: the per-mode kernel (n, tau).
+    :param signal: the input (B, tau, n).
+    """
     tau = signal.shape[1]
     size = 2 * tau
     spectrum = th.fft.fft(kernel, n=size, dim=0) * th.fft.fft(signal, n=size, dim=1)
@@ -242,25 +267,35 @@ class BlockDiagonalOperator:
     """The real view of ``diag(a + j b)``: ``[[diag(a), -diag(b)], [diag(b), diag(a)]]``.
 
     Products with it cost O(n k) instead of O(n^2 k), which makes each Riccati step O(n^2 m).
+
+    :param real: a, the real parts of the diagonal (n,).
+    :param imag: b, the imaginary parts of the diagonal (n,).
     """
 
     def __init__(self, real: th.Tensor, imag: th.Tensor) -> None:
         self.real, self.imag = real, imag
 
     def t_matmul(self, m: th.Tensor) -> th.Tensor:
-        """``A^T M`` for M of shape (2n, k)."""
+        """``A^T M`` for M of shape (2n, k).
+
+        :param m: the (2n, k) matrix.
+        """
         n = self.real.shape[0]
         top, bottom = m[:n], m[n:]
         a, b = self.real.unsqueeze(-1), self.imag.unsqueeze(-1)
         return th.cat([a * top + b * bottom, a * bottom - b * top], dim=0)
 
     def matmul(self, m: th.Tensor) -> th.Tensor:
-        """``A M`` for M of shape (2n, k)."""
+        """``A M`` for M of shape (2n, k).
+
+        :param m: the (2n, k) matrix.
+        """
         n = self.real.shape[0]
         top, bottom = m[:n], m[n:]
         a, b = self.real.unsqueeze(-1), self.imag.unsqueeze(-1)
         return th.cat([a * top - b * bottom, b * top + a * bottom], dim=0)
 
     def dense(self) -> th.Tensor:
+        """The (2n, 2n) matrix."""
         a, b = th.diag(self.real), th.diag(self.imag)
         return th.cat([th.cat([a, -b], dim=1), th.cat([b, a], dim=1)], dim=0)

@@ -23,7 +23,7 @@ How the encoder's losses are stepped (``encoder_updates``): ``"per_loss"`` (defa
 auxiliary losses their own Adam over the encoder and W (``auxiliary_optimizer``), as CURL's code
 does, so Adam scales the contrastive gradient on its own instead of letting the critic's, several
 times larger, set the step; ``"joint"`` sums the critic, contrastive and prediction losses and
-takes one Adam step (``critic.optimizer``, which then holds W too; the behaviour before).
+takes one Adam step (``critic.optimizer``, which then holds W too).
 With ``prediction_trains_encoder`` the prediction loss also reaches the encoder, through the actor's
 head; per loss, its encoder gradient then gets its own Adam too (an encoder group in
 ``koopman_optimizer``).
@@ -65,6 +65,9 @@ def fused_adam_available(optimizer_class: type[th.optim.Optimizer], device: th.d
 
     Fused Adam made the CPU profile's gradient step 18% cheaper (0.484 vs 0.592 s, side by side
     at one thread on an Intel Xeon with AMX; docs/performance.md). Used unless ``optimizer_kwargs`` say otherwise.
+
+    :param optimizer_class: the optimiser class the policy uses.
+    :param device: the device of the parameters.
     """
     if optimizer_class not in (th.optim.Adam, th.optim.AdamW):
         return False
@@ -86,6 +89,22 @@ class LQRActor(BasePolicy):
     output, not the encoder's, is then the latent z of the LQR. ``exploration_std``: ``"constant"``, one learnable
     log-std per action dimension; ``"latent"``, ``log sigma(z) = W_s z + b_s``, a linear map of the actor's latent
     (CURL's and SB3's actors output a state-dependent log-std), zero-initialised to start at ``log_std_init``.
+
+    :param observation_space: the observation space, as in SB3's ``Actor``.
+    :param action_space: the bounded ``Box`` of actions.
+    :param features_extractor: the encoder whose latent the actor reads.
+    :param goal_encoder: the encoder of the goal image (the key encoder).
+    :param dynamics: the latent dynamics (``SpectralKoopman``, ``DenseKoopman`` or ``MlpTransition``).
+    :param lqr: the learnable costs Q and R and the horizon.
+    :param log_std_init: the initial log standard deviation of the exploration noise.
+    :param controller: ``"lqr"`` (the mean is the LQR control) or ``"mlp"`` (an MLP mean, the contrastive-only arm).
+    :param hidden_dim: the width of the MLP mean's two hidden layers (``controller="mlp"``).
+    :param normalize_images: divide uint8 frames by 255, as in SB3.
+    :param koopman_head: the actor's own head on the trunk (``actor_features="own_head"``), or None to read the
+        encoder's latent.
+    :param head_input: what the head reads: ``"trunk"`` (the convolutional features) or ``"latent"``.
+    :param exploration_std: ``"constant"`` (a learned state-independent std) or ``"latent"`` (a linear function of
+        the latent).
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, features_extractor: BaseFeaturesExtractor,
@@ -119,7 +138,10 @@ class LQRActor(BasePolicy):
         return data
 
     def set_goal_observation(self, observation: np.ndarray) -> None:
-        """Use the key encoding of ``observation`` (laid out like an env observation) as the LQR goal."""
+        """Use the key encoding of ``observation`` (laid out like an env observation) as the LQR goal.
+
+        :param observation: the goal laid out like an observation (stacked, channel-first).
+        """
         self.goal_observation.copy_(th.as_tensor(observation, dtype=th.float32))
         self.has_goal_observation.fill_(True)
 
@@ -129,7 +151,11 @@ class LQRActor(BasePolicy):
 
     def koopman_latent(self, encoder: BaseFeaturesExtractor, observations: th.Tensor) -> th.Tensor:
         """The latent z the LQR acts on for preprocessed observations: the encoder's, or the own head's on its
-        detached trunk or latent."""
+        detached trunk or latent.
+
+        :param encoder: the encoder to read (the online one, or the key encoder for targets).
+        :param observations: preprocessed observations.
+        """
         if self.koopman_head is None:
             return encoder(observations)
         if self.head_input == "latent":
@@ -159,6 +185,8 @@ class LQRActor(BasePolicy):
         the Riccati solution is reused while the dynamics, Q, R and the goal latent's value
         are unchanged (see ``_gains_key``): the critic target of a step takes the gains that
         ``predict`` solved for the environment step just before it.
+
+        :param goal: the goal latent, when the caller has encoded it already.
         """
         if self.mlp_head is not None:
             return None
@@ -186,24 +214,41 @@ class LQRActor(BasePolicy):
         return tuple((id(t), t._version) for t in tensors)
 
     def mean_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
-        """The pre-tanh mean action for latents (B, 2n): ``-K_0 z + k_0``, or the MLP head."""
+        """The pre-tanh mean action for latents (B, 2n): ``-K_0 z + k_0``, or the MLP head.
+
+        :param features: the latents (B, 2n).
+        :param gains: ``lqr_gains()``'s result, when the caller has solved it already.
+        """
         if self.mlp_head is not None:
             return self.mlp_head(features.float())
         gain, offset = gains if gains is not None else self.lqr_gains()
         return offset - features.float() @ gain.transpose(0, 1)
 
     def log_std_from_features(self, features: th.Tensor) -> th.Tensor:
-        """The exploration log-std for latents (B, 2n), clamped to ``LOG_STD_BOUNDS``: (B, m)."""
+        """The exploration log-std for latents (B, 2n), clamped to ``LOG_STD_BOUNDS``: (B, m).
+
+        :param features: the latents (B, 2n).
+        """
         if self.log_std_layer is not None:
             return self.log_std_layer(features.float()).clamp(*LOG_STD_BOUNDS)
         return self.log_std.clamp(*LOG_STD_BOUNDS).expand(features.shape[0], -1)
 
     def action_from_features(self, features: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        """The squashed action for latents: the mean, or a sample of the Gaussian around it.
+
+        :param features: the latents (B, 2n).
+        :param deterministic: return the mean's tanh instead of a sample.
+        """
         mean = self.mean_from_features(features)
         return self.action_dist.actions_from_params(mean, self.log_std_from_features(features), deterministic=deterministic)
 
     def action_log_prob_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None
                                       ) -> tuple[th.Tensor, th.Tensor]:
+        """A squashed sample for latents and its log-probability (SAC's actor loss).
+
+        :param features: the latents (B, 2n).
+        :param gains: ``lqr_gains()``'s result, when the caller has solved it already.
+        """
         mean = self.mean_from_features(features, gains)
         return self.action_dist.log_prob_from_params(mean, self.log_std_from_features(features))
 
@@ -211,16 +256,28 @@ class LQRActor(BasePolicy):
         return self.koopman_latent(self.features_extractor, preprocess_obs(obs, self.observation_space, self.normalize_images))
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        """The squashed action for observations, as SB3's ``Actor.forward``.
+
+        :param obs: preprocessed observations.
+        :param deterministic: return the mean's tanh instead of a sample.
+        """
         return self.action_from_features(self._latent(obs), deterministic)
 
     def action_log_prob(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """A squashed sample for observations and its log-probability, as SB3's ``Actor.action_log_prob``.
+
+        :param obs: preprocessed observations.
+        """
         return self.action_log_prob_from_features(self._latent(obs))
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation, deterministic)
 
     def reset_noise(self, batch_size: int = 1) -> None:
-        """No state-dependent exploration: nothing to resample."""
+        """No state-dependent exploration: nothing to resample.
+
+        :param batch_size: unused; accepted for SB3's interface.
+        """
 
 
 class RoboKoopCritic(ContinuousCritic):
@@ -231,6 +288,11 @@ class RoboKoopCritic(ContinuousCritic):
         return [p for q_net in self.q_networks for p in q_net.parameters()]
 
     def q_values(self, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        """Each Q network's value of (latent, action) pairs.
+
+        :param features: the latents (B, 2n).
+        :param actions: the actions (B, m).
+        """
         qvalue_input = th.cat([features.float(), actions.float()], dim=1)  # autocast, where on, casts it for the Linear
         return tuple(q_net(qvalue_input).float() for q_net in self.q_networks)
 
@@ -252,16 +314,17 @@ class RoboKoopPolicy(SACPolicy):
     :param control: ``"continuous"`` or ``"per_step"`` scale of the control embedding (spectral
         only; see ``SpectralKoopman``).
     :param lqr_horizon: T of the finite-horizon LQR (default 5).
-    :param q_init: initial diagonal of Q; :param r_init: initial diagonal of R.
+    :param q_init: initial diagonal of Q.
+    :param r_init: initial diagonal of R.
     :param log_std_init: initial log standard deviation of the exploration noise.
     :param controller: ``"lqr"`` (RoboKoop) or ``"mlp"`` (contrastive-only ablation).
     :param actor_features: ``"own_head"`` (default): the LQR acts on the actor's own Linear +
         LayerNorm over the detached encoder trunk, trained by the actor loss (CURL's and
         To-KPM's routing; chosen on the state ladder, docs/choices.md); ``"shared"``: on the encoder's
-        latent, detached (the actor shapes no features; this package's behaviour before);
+        latent, detached (the actor shapes no features);
         ``"latent_head"``: the actor's own Linear + LayerNorm over the encoder's detached latent
-        (2n inputs instead of the trunk's, 20000 at 64 px: the critic-shaped latent re-mapped
-        for linear control, at a 1/80 of the head's cost).
+        (2n inputs instead of the trunk's: the critic-shaped latent re-mapped for linear control, at a
+        small part of the head's cost).
     :param actor_head_arch: widths of ReLU hidden layers in the actor's own head, before its Linear + LayerNorm
         (default none: CURL's and To-KPM's head). The LQR's mean ``-K y + k`` is linear in the head's latent y, so
         with no hidden layer the policy is a linear map of the trunk features up to the LayerNorm; hidden layers let
@@ -299,6 +362,20 @@ class RoboKoopPolicy(SACPolicy):
         ``sb3_robokoop.initialisation``) for the encoder, the actor's head or MLP and the Q networks. The
         dynamics, Q, R, the goal latent, the exploration std and the contrastive W keep their own starts.
     :param augmentation_noise: multiplicative noise scale for state observations (MlpPolicy).
+    :param observation_space: the observation space, as in ``SACPolicy``.
+    :param action_space: the bounded ``Box`` of actions, as in ``SACPolicy``.
+    :param lr_schedule: the learning-rate schedule, as in ``SACPolicy``.
+    :param activation_fn: the activation of the Q networks, as in ``SACPolicy``.
+    :param use_sde: must be False (gSDE is not supported).
+    :param use_expln: as in ``SACPolicy`` (gSDE only).
+    :param clip_mean: as in ``SACPolicy`` (gSDE only).
+    :param features_extractor_class: the encoder (``KoopmanCnnEncoder`` for pixels, ``KoopmanMlpEncoder`` for
+        states).
+    :param normalize_images: divide uint8 frames by 255, as in ``SACPolicy``.
+    :param optimizer_class: the optimiser of every part, as in ``SACPolicy`` (Adam).
+    :param optimizer_kwargs: its keyword arguments, as in ``SACPolicy``.
+    :param n_critics: the number of Q networks (2: twin Q).
+    :param share_features_extractor: must be True: actor and critic share the encoder, as in CURL.
     """
 
     def __init__(
@@ -491,6 +568,9 @@ class RoboKoopPolicy(SACPolicy):
         """Training view of raw observations: a random crop of uint8 frames scaled to [0, 1], or noisy states.
 
         ``dtype`` lets the bf16 profile convert the crops straight to bfloat16 (half the memory traffic).
+
+        :param observations: raw observations (uint8 frames or states).
+        :param dtype: the floating dtype of the result.
         """
         if self.is_image_policy:
             crops = random_crop(observations, self.encoder.crop_size)
@@ -500,7 +580,10 @@ class RoboKoopPolicy(SACPolicy):
         return multiplicative_noise(observations.float(), self.koopman_options["augmentation_noise"])
 
     def goal_observation_from_frame(self, frame: np.ndarray) -> np.ndarray | None:
-        """Lay a goal frame ``(H, W, 3)`` out like an observation (stacked, channel-first), or None if it cannot be."""
+        """Lay a goal frame ``(H, W, 3)`` out like an observation (stacked, channel-first), or None if it cannot be.
+
+        :param frame: the goal frame (H, W, 3) uint8.
+        """
         shape = self.observation_space.shape
         if not self.is_image_policy or frame is None or frame.ndim != 3 or frame.shape[2] != 3:
             return None
@@ -517,9 +600,12 @@ class MlpPolicy(RoboKoopPolicy):
     """RoboKoop policy for state vectors (MLP encoder, multiplicative-noise augmentation).
 
     Sized for a state vector rather than a frame: Q networks [256, 256] (SB3 SAC's MlpPolicy
-    default) and 32 complex modes (``features_dim=64``) unless given. The pixel sizes (1024-wide
-    critic, 256 reals) made a 100k-step state cartpole run 24 min; these take 34 ms per gradient
-    step at one thread against 52 ms with 256 reals (docs/choices.md).
+    default) and 32 complex modes (``features_dim=64``) unless given: the pixel sizes (1024-wide
+    critic, 256 reals) cost a state run far more time for no gain (docs/choices.md).
+
+    :param features_extractor_class: the state encoder (``KoopmanMlpEncoder``).
+    :param net_arch: the Q networks' hidden layers, as in ``RoboKoopPolicy``.
+    :param features_extractor_kwargs: the encoder's keyword arguments.
     """
 
     def __init__(self, *args: Any, features_extractor_class: type[BaseFeaturesExtractor] = KoopmanMlpEncoder,

@@ -68,6 +68,10 @@ def soft_update(params, target_params, tau: float) -> None:
     networks and the key encoder, 8M numbers at the CPU profile) are read and written once per
     step instead of twice (``benchmark_compute.py --step-parts``). The same update up to
     rounding (tested against SB3's).
+
+    :param params: the online parameters.
+    :param target_params: the target parameters, updated in place.
+    :param tau: the EMA rate.
     """
     with th.no_grad():
         for param, target in zip(params, target_params, strict=True):
@@ -114,50 +118,62 @@ def _iter_callbacks(callback: BaseCallback):
 
 
 class RoboKoop(SAC):
-    """RoboKoop (SB3 interface of SAC; defaults from the paper's hyperparameter table).
+    """RoboKoop: SAC whose features extractor is the contrastive spectral Koopman encoder and whose actor's mean is a
+    finite-horizon LQR control of the learned latent dynamics. The defaults are the paper's hyperparameter table; the
+    CPU profile (``hyperparams/robokoop_cpu.yml``) changes the crop, batch, latent size, strides and targets
+    (docs/choices.md says why). Arguments marked "as in SAC" mean what they mean for
+    :class:`stable_baselines3.SAC`.
 
-    :param policy: ``"CnnPolicy"`` (stacked pixels), ``"MlpPolicy"`` (state vectors) or a
-        ``RoboKoopPolicy`` subclass. Policy options (dynamics, eigenvalue initialisation,
-        LQR horizon, Q/R init, encoder size, crop) go in ``policy_kwargs``.
-    :param learning_rate: actor and critic learning rate (1e-3).
-    :param buffer_size: replay capacity (100 000).
-    :param learning_starts: random-action steps before training (1000).
-    :param batch_size: 128.
-    :param tau: critic target EMA (0.01).
+    :param policy: ``"CnnPolicy"`` (stacked pixels), ``"MlpPolicy"`` (state vectors) or a ``RoboKoopPolicy``
+        subclass. Policy options (dynamics, eigenvalue initialisation, LQR horizon, Q/R init, encoder size, crop)
+        go in ``policy_kwargs``.
+    :param env: the environment or its Gymnasium id, as in SAC; one env (``n_envs=1``), a ``Box`` action space.
+    :param learning_rate: actor and critic learning rate (1e-3), or a schedule, as in SAC.
+    :param buffer_size: replay capacity in transitions (100 000).
+    :param learning_starts: uniformly random steps before the first gradient step (1000).
+    :param batch_size: samples per gradient step (128).
+    :param tau: EMA rate of the critic's target networks (0.01).
     :param gamma: discount (0.99).
-    :param ent_coef: ``"auto_0.1"``: learned temperature starting at 0.1.
-    :param use_sde: must be False (SAC's gSDE is not supported; refused here and in ``policy_kwargs``).
-    :param encoder_tau: key-encoder EMA (0.05).
-    :param koopman_horizon: H, the number of predicted latent steps in L_pred (5).
-    :param n_step: n of the critic's n-step target (1: SAC's one-step target; at most H, since the
-        buffer's H-step sequences carry the rewards; ``sb3_robokoop.returns``).
+    :param train_freq: environment steps between updates, as in SAC (1).
+    :param gradient_steps: gradient steps per update, as in SAC (1).
+    :param replay_buffer_class: the replay buffer; the default ``SequenceReplayBuffer`` also samples the H-step
+        sequences the latent prediction and n-step targets need, and another class must too.
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer, as in SAC.
+    :param ent_coef: the entropy temperature, as in SAC: ``"auto_0.1"`` learns it from 0.1.
+    :param target_update_interval: gradient steps between target-network updates, as in SAC (1).
+    :param target_entropy: the entropy target of the learned temperature, as in SAC (``"auto"``: -dim(A)).
+    :param use_sde: must be False: SAC's gSDE is not supported (refused here and in ``policy_kwargs``).
+    :param encoder_tau: EMA rate of the key encoder (0.05).
+    :param koopman_horizon: H, the number of latent steps the prediction loss L_pred rolls out (5).
+    :param n_step: n of the critic's n-step TD target (1: SAC's one-step target; at most H, since the buffer's
+        H-step sequences carry the rewards; ``sb3_robokoop.returns``).
     :param koopman_coef: weight of L_pred, the paper's Koopman fit coefficient (0.1).
-    :param contrastive_coef: weight of L_cst (1.0).
-    :param auxiliary_losses: install the default ``AuxiliaryLossCallback`` in ``learn`` when
-        none is given (False trains plain SAC losses only).
-    :param alpha_lr: temperature learning rate (1e-4); :param alpha_beta: its Adam beta1 (0.5).
-    :param actor_update_freq: gradient steps per actor update (1).
-    :param prediction_batch_fraction: share of the batch that gets the H-step prediction
-        loss (0.25). Its targets o_{t+2..t+H} are the only images a step encodes beyond what a
-        CURL step needs; a quarter keeps the step no dearer than CURL's (BENCHMARKS.md). 1.0
-        predicts from every sample.
-    :param bf16: run encoders and critics under bfloat16 autocast: ``True``, ``False`` (default), or
-        ``"auto"`` (the CPU profile's setting): only where the processor runs bf16 natively
-        (AVX512_BF16 or AMX on x86, a GPU with bf16), else fp32 (``sb3_robokoop.precision``).
-        ``use_bf16`` is the resolved choice, ``bf16_reason`` why; ``verbose=1`` prints both.
-    :param fp32_q_heads: keep the Q networks in fp32 when bf16 is on (the encoders stay in bf16).
-        bf16 keeps 8 significant bits, so a Q value near 100 (cartpole's early returns at action
-        repeat 8) is rounded to steps of 0.5, the size of the TD errors and action differences the
-        critic has to resolve. The Q networks are about a tenth of the step's work.
-    :param target_augmentations: K, DrQ's target averaging: the critic target is the mean of the soft
-        target values of K independent augmentations (crops; noise draws for states) of o_{t+n'} (1: one, CURL's
-        form). Each extra one costs B more key-encoder forwards.
+    :param contrastive_coef: weight of the contrastive loss L_cst (1.0).
+    :param auxiliary_losses: install the default ``AuxiliaryLossCallback`` in ``learn`` when none is given
+        (False: the SAC losses only).
+    :param alpha_lr: learning rate of the temperature (1e-4).
+    :param alpha_beta: Adam's beta1 for the temperature (0.5).
+    :param actor_update_freq: gradient steps per actor and temperature update (1).
+    :param prediction_batch_fraction: share of the batch that gets the H-step prediction loss (0.25; 1.0: every
+        sample). Its targets o_{t+2..t+H} are the only frames a step encodes beyond a CURL step's.
+    :param bf16: bfloat16 autocast of the encoders and critics: ``False`` (default), ``True``, or ``"auto"``: only
+        where the processor runs bf16 natively (AVX512_BF16 or AMX on x86, a GPU with bf16), else fp32
+        (``sb3_robokoop.precision``). ``use_bf16`` holds the resolved choice and ``bf16_reason`` why.
+    :param fp32_q_heads: keep the Q networks in fp32 when bf16 is on (bf16's 8 significant bits round a Q value
+        near 100 to steps of 0.5).
+    :param target_augmentations: K, DrQ's target averaging: the critic target is the mean of the soft target values
+        of K independent augmentations of o_{t+n} (1: CURL's single one).
     :param critic_augmentations: M, DrQ's critic averaging: the critic loss is the mean over M independent
-        augmentations of o_t, each against the same (averaged) target (1: one). The contrastive loss, the
-        prediction loss and the actor use the first. Each extra one costs B more encoder forwards and backwards,
-        the dearest part of a step.
-    :param diagnostics_interval: gradient steps between diagnostics: each loss's gradient norm at the encoder,
-        the actor's and critic's latent spreads, the LQR gain and the closed-loop spectral radius.
+        augmentations of o_t against the same target (1: one). The other losses use the first.
+    :param diagnostics_interval: gradient steps between diagnostics (each loss's gradient norm at the encoder, the
+        latent spreads, the LQR gain, the closed-loop spectral radius), logged to TensorBoard.
+    :param stats_window_size: episodes the rollout statistics average over, as in SAC (100).
+    :param tensorboard_log: folder of the TensorBoard logs, as in SAC.
+    :param policy_kwargs: keyword arguments of the policy (``RoboKoopPolicy``).
+    :param verbose: 0 silent, 1 training information, 2 debug, as in SAC.
+    :param seed: the seed of the random generators, as in SAC.
+    :param device: ``"cpu"``, ``"cuda"`` or ``"auto"``, as in SAC.
+    :param _init_setup_model: build the networks at construction, as in SAC (``load`` passes False).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"CnnPolicy": CnnPolicy, "MlpPolicy": MlpPolicy}
@@ -339,7 +355,12 @@ class RoboKoop(SAC):
         before the actor had its own head has no head weights (and no ``actor_features`` in its policy kwargs), one
         saved before the auxiliary losses had their own Adam has no ``auxiliary_optimizer`` state (and no
         ``encoder_updates``). The policy is rebuilt first with the defaults they were trained with
-        (``actor_features="shared"``, ``encoder_updates="joint"``), so such a zip loads, and trains on, as saved."""
+        (``actor_features="shared"``, ``encoder_updates="joint"``), so such a zip loads, and trains on, as saved.
+
+        :param load_path_or_dict: the zip or parameter dict, as in SB3.
+        :param exact_match: require every parameter, as in SB3.
+        :param device: where the parameters go, as in SB3.
+        """
         params = load_path_or_dict
         if not isinstance(params, dict):
             _, params, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
@@ -367,7 +388,15 @@ class RoboKoop(SAC):
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4, tb_log_name: str = "RoboKoop",
               reset_num_timesteps: bool = True, progress_bar: bool = False):
-        """SAC's ``learn``, with the auxiliary-loss callback installed (see ``_init_callback``) and RoboKoop's TensorBoard name."""
+        """SAC's ``learn``, with the auxiliary-loss callback installed (see ``_init_callback``) and RoboKoop's TensorBoard name.
+
+        :param total_timesteps: agent steps to train for, as in SAC.
+        :param callback: callbacks, as in SAC; an ``AuxiliaryLossCallback`` among them replaces the default one.
+        :param log_interval: episodes between logs, as in SAC.
+        :param tb_log_name: the TensorBoard run's name.
+        :param reset_num_timesteps: restart the step count, as in SAC (False continues a run).
+        :param progress_bar: show a progress bar, as in SAC.
+        """
         return super().learn(total_timesteps, callback=callback, log_interval=log_interval, tb_log_name=tb_log_name,
                              reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar)
 
@@ -416,6 +445,12 @@ class RoboKoop(SAC):
         encoder_group["lr"] = lr if encoder_lr is None else encoder_lr
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """``gradient_steps`` gradient steps on batches from the replay buffer, as SAC's ``train``: the critic, the
+        auxiliary losses, the actor and temperature, and the target EMAs.
+
+        :param gradient_steps: the number of gradient steps.
+        :param batch_size: samples per gradient step.
+        """
         self.policy.set_training_mode(True)
         self._set_learning_rates()
         logs: dict[str, list[float]] = {}
@@ -428,7 +463,10 @@ class RoboKoop(SAC):
         self._record_koopman_diagnostics()
 
     def prediction_batch_size(self, batch_size: int) -> int:
-        """How many samples of a batch get the H-step prediction loss (``prediction_batch_fraction``)."""
+        """How many samples of a batch get the H-step prediction loss (``prediction_batch_fraction``).
+
+        :param batch_size: the batch size.
+        """
         return max(1, round(batch_size * self.prediction_batch_fraction))
 
     def _encode(self, batch, bootstrap_index: th.Tensor | None = None) -> Encodings:
@@ -709,7 +747,8 @@ class RoboKoop(SAC):
         return logs
 
     def closed_loop_spectral_radius(self) -> float:
-        """Largest |eigenvalue| of A - B K for the current dynamics, costs and goal."""
+        """The largest eigenvalue modulus of A - B K for the current dynamics, costs and goal (below 1: the LQR's
+        closed loop contracts)."""
         if not hasattr(self.policy.actor.dynamics, "linear_system"):
             raise ValueError("closed_loop_spectral_radius needs linear latent dynamics (dynamics 'spectral' or 'dense'), "
                              f"got dynamics={self.policy.koopman_options['dynamics']!r}")
