@@ -18,7 +18,7 @@ import numpy as np
 
 from zoo_scripts import paths
 from zoo_scripts.registry import PUBLISHED_100K
-from zoo_scripts.run_statistics import paired_curve_mean_difference
+from zoo_scripts.run_statistics import finished_curves, paired_curve_mean_difference
 
 TASKS = ("cartpole-swingup", "reacher-easy", "walker-walk", "cheetah-run", "ball_in_cup-catch")
 ARMS = ("robokoop", "contrastive")
@@ -28,7 +28,7 @@ NORMALISER = "DrQ (its paper)"
 
 def finals_at_budget(row: dict, budget: int) -> dict[int, float]:
     """Each seed's return at its last evaluation, for the seeds that reached ``budget``."""
-    return {seed: curve["mean_return"][-1] for seed, curve in zip(row["seeds"], row["curves"]) if curve["env_steps"][-1] >= budget}
+    return {seed: curve["mean_return"][-1] for seed, curve in finished_curves(row, budget).items()}
 
 
 def task_results(bench: Path | None = None) -> dict[str, dict]:

@@ -6,6 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 
+def finished_curves(row: dict, budget: int) -> dict[int, dict]:
+    """The learning curve of each seed of an arm's result row that reached ``budget`` (environment steps), by seed;
+    the seeds stopped short of it (or still training) are left out."""
+    return {seed: curve for seed, curve in zip(row["seeds"], row["curves"]) if curve["env_steps"][-1] >= budget}
+
+
 def iqm_with_interval(run_scores, reps: int = 2000, seed: int = 0) -> tuple[float, float | None, float | None]:
     """rliable's interquartile mean of the runs' scores and its 95% stratified-bootstrap interval over runs.
 
@@ -28,11 +34,8 @@ def paired_curve_mean_difference(first: dict, second: dict, budget: int) -> tupl
     """The seeds that both arms ran to ``budget``, the mean over them of the first arm's curve mean minus the
     second's (each curve's mean over its evaluations: the area under it), and the standard error of that mean
     difference (the sample std of the per-seed differences over sqrt(n); None below two seeds)."""
-    def curve_means(row: dict) -> dict[int, float]:
-        return {seed: float(np.mean(curve["mean_return"])) for seed, curve in zip(row["seeds"], row["curves"])
-                if curve["env_steps"][-1] >= budget}
-
-    a, b = curve_means(first), curve_means(second)
+    a, b = ({seed: float(np.mean(curve["mean_return"])) for seed, curve in finished_curves(row, budget).items()}
+            for row in (first, second))
     seeds = sorted(set(a) & set(b))
     if not seeds:
         return [], float("nan"), None
