@@ -1,4 +1,4 @@
-"""Figures: eigenvalues in the complex plane, learning curves, robustness curves."""
+"""Figures: eigenvalues in the complex plane, learning curves against steps and against training time."""
 
 from __future__ import annotations
 
@@ -41,38 +41,42 @@ LINE_STYLES = ("-", "--", "-.")
 
 
 def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str, ylabel: str, title: str,
-                  reference: dict[str, float] | None = None):
-    """Mean and spread (min-max) over seeds of several runs: ``{name: (x (T,), y (seeds, T))}``.
+                  reference: dict[str, float] | None = None, bands: dict[str, tuple[np.ndarray, np.ndarray]] | None = None):
+    """The mean over seeds of several runs, each seed as a thin line beside it and, where given, a band around the
+    mean (a confidence interval the caller computes): ``{name: (x (T,), y (seeds, T))}``.
 
-    ``y`` is NaN where a seed has no value (a run still going): the mean and spread at each x
-    are over the seeds that reached it, drawn with hollow markers where that is not every seed,
-    and the label says how many seeds reach the end.
+    ``y`` is NaN where a seed has no value (a run still going): the mean at each x is over the seeds that reached
+    it, drawn with hollow markers where that is not every seed, and the label says how many seeds reach the end.
 
     :param curves: each run's ``(x (T,), y (seeds, T))``, by name; NaN where a seed has no evaluation.
     :param xlabel: the x axis's label.
     :param ylabel: the y axis's label.
     :param title: the figure's title.
     :param reference: horizontal reference lines, value by label.
+    :param bands: each run's band ``(low (T,), high (T,))`` on the same x, by name; NaN where it has none.
     """
     fig, ax = plt.subplots(figsize=(9, 4.8))
     colours = plt.get_cmap("tab10").colors
     for index, (name, (x, y)) in enumerate(curves.items()):
         y = np.atleast_2d(np.asarray(y, dtype=float))
         reached = (~np.isnan(y)).sum(axis=0)
-        x, y, reached = np.asarray(x)[reached > 0], y[:, reached > 0], reached[reached > 0]
+        kept = reached > 0
+        x, y, reached = np.asarray(x)[kept], y[:, kept], reached[kept]
         seeds = f"{y.shape[0]} seed{'s' if y.shape[0] > 1 else ''}"
         if reached.min() < y.shape[0]:
             seeds += f", {reached[-1]} to {x[-1]:g}"
         mean, style = np.nanmean(y, axis=0), dict(color=colours[index % len(colours)], marker="o", ms=3,
                                                    ls=LINE_STYLES[index // len(colours) % len(LINE_STYLES)])
-        line = ax.plot(x, mean, label=f"{name} ({seeds})", **style)
+        ax.plot(x, mean, label=f"{name} ({seeds})", **style)
         partial = reached < y.shape[0]
         if partial.any():
             ax.plot(x[partial], mean[partial], markerfacecolor="white", **{**style, "ls": "none"})
-        spread = reached > 1
-        if spread.any():
-            ax.fill_between(x[spread], np.nanmin(y[:, spread], axis=0), np.nanmax(y[:, spread], axis=0),
-                            color=line[0].get_color(), alpha=0.2)
+        if y.shape[0] > 1:
+            for seed_curve in y:
+                ax.plot(x, seed_curve, color=style["color"], lw=0.6, alpha=0.35, label="_seed")
+        if bands and name in bands:
+            low, high = (np.asarray(edge, dtype=float)[kept] for edge in bands[name])
+            ax.fill_between(x, low, high, where=~np.isnan(low), color=style["color"], alpha=0.15, lw=0)
     names_at: dict[float, list[str]] = {}
     for name, value in (reference or {}).items():
         names_at.setdefault(value, []).append(name)
@@ -92,6 +96,33 @@ def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str,
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def wall_clock_figure(runs: dict[str, list[tuple[list[float], list[float]]]], title: str):
+    """Evaluation return against hours of training: each seed a thin line, each arm's mean over seeds at each
+    evaluation (at the seeds' mean time) a thick one.
+
+    :param runs: each arm's seeds as ``(hours (T,), returns (T,))``, by name.
+    :param title: the figure's title.
+    """
+    fig, ax = plt.subplots(figsize=(9, 4.8))
+    colours = plt.get_cmap("tab10").colors
+    for index, (name, seeds) in enumerate(runs.items()):
+        colour = colours[index % len(colours)]
+        for hours, returns in seeds:
+            ax.plot(hours, returns, color=colour, lw=0.6, alpha=0.35)
+        length = min(len(hours) for hours, _ in seeds)
+        mean_hours = np.mean([hours[:length] for hours, _ in seeds], axis=0)
+        mean_returns = np.mean([returns[:length] for _, returns in seeds], axis=0)
+        ax.plot(mean_hours, mean_returns, color=colour, marker="o", ms=3,
+                label=f"{name} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})")
+    ax.set_xlabel("hours of training (evaluation included)")
+    ax.set_ylabel("evaluation return (10 episodes)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig

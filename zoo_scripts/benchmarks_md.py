@@ -159,7 +159,15 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
                   + ", ".join(f"`{variant}` = `{other}`" for variant, other in data["same_run"].items()) + "."]
     png = paths.BENCH / f"{name}_{data['task']}.png"
     if png.exists():
-        lines += ["", f"![{name}](benchmarks/{png.name})"]
+        lines += ["", f"![{name}](benchmarks/{png.name})", "",
+                  "The thick line is the mean over seeds, each thin line one seed, and the band rliable's 95% stratified-"
+                  "bootstrap interval of the mean; the dotted lines are the paper's RoboKoop figure, DrQ's published one "
+                  "and the random-action return, where the task has them."]
+    wall_clock = paths.BENCH / f"{name}_wall_clock_{data['task']}.png"
+    if wall_clock.exists():
+        lines += ["", f"![{name}, against training time](benchmarks/{wall_clock.name})", "",
+                  "The same runs against their hours of training, evaluation included, each on the CPU and under the "
+                  "load it ran with (Provenance): a run that shared its machine took longer."]
     title = lines[0]
     archive = []
     if others:

@@ -28,7 +28,7 @@ from zoo_scripts.registry import (
     SAME_RUN,
     env_id,
 )
-from zoo_scripts.run_statistics import iqm_with_interval
+from zoo_scripts.run_statistics import iqm_with_interval, mean_interval
 
 
 def experiment_runs(experiment: str, task: str, profile: str) -> Path:
@@ -152,6 +152,38 @@ def run_diagnostics(experiment: str, variant: str, seed: int, task: str, profile
     return out
 
 
+def training_hours(experiment: str, variant: str, seed: int, task: str, profile: str,
+                   agent_steps: np.ndarray) -> list[float] | None:
+    """The hours of training (evaluation included) the run had spent when it reached each of ``agent_steps``, read
+    from the wall times of its TensorBoard events (``time/fps``, logged every few episodes): a resumed part continues
+    from where its start lay on the earlier part's clock, so the time between parts is not counted. None without
+    events."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = run_dir(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed, task, profile)
+    steps, elapsed = np.zeros(0), np.zeros(0)
+    for events in sorted(run.glob("tb/**/events.out.tfevents.*"), key=lambda p: int(p.parent.name.rsplit("_", 1)[1])):
+        accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        if "time/fps" not in accumulator.Tags()["scalars"]:
+            continue
+        points = accumulator.Scalars("time/fps")
+        part_steps = np.array([p.step for p in points], dtype=float)
+        part_wall = np.array([p.wall_time for p in points]) - points[0].wall_time
+        if len(steps):
+            start = np.interp(part_steps[0], steps, elapsed)
+            keep = steps < part_steps[0]
+            steps, elapsed = np.concatenate([steps[keep], part_steps]), np.concatenate([elapsed[keep], start + part_wall])
+        else:  # before its first event the run went at the rate of its first stretch
+            rate = part_wall[-1] / max(part_steps[-1] - part_steps[0], 1.0)
+            steps, elapsed = part_steps, part_wall + part_steps[0] * rate
+    if len(steps) < 2:
+        return None
+    rate = (elapsed[-1] - elapsed[-2]) / max(steps[-1] - steps[-2], 1.0)  # past the last event: its last rate
+    hours = [np.interp(step, steps, elapsed) + max(0.0, step - steps[-1]) * rate for step in agent_steps]
+    return [float(h) / 3600 for h in hours]
+
+
 def collect(experiment: str, variants: list[str], seeds: list[int], task: str, profile: str) -> dict:
     """Learning curves and final scores of every finished (or partial) run."""
     repeat, out = ACTION_REPEAT[task], {}
@@ -186,18 +218,39 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str, p
     return out
 
 
+#: The reference lines a learning-curve figure draws, at most three, in this order of preference: the paper's
+#: RoboKoop figure, DrQ's published one, and the random-action return.
+FIGURE_REFERENCES = ("RoboKoop (paper)", "DrQ (its paper)", "random actions")
+
+
 def plot_curves(results: dict, reference: dict[str, float], path: Path, title: str) -> None:
-    """Mean learning curve of each variant with its spread over seeds; the paper's returns as horizontal lines."""
+    """Each variant's mean learning curve over seeds, its seeds as thin lines and rliable's 95% bootstrap interval of
+    the mean as a band (where two or more seeds reached a point), x in thousands of environment steps; of
+    ``reference``, the lines named in ``FIGURE_REFERENCES``."""
     from sb3_robokoop.plots import curves_figure
 
-    curves = {}
+    curves, bands = {}, {}
     for variant, row in results.items():  # seeds still training end early: NaN past their last evaluation
         x = np.array(sorted(set().union(*(c["env_steps"] for c in row["curves"]))))
         y = np.full((len(row["curves"]), len(x)), np.nan)
         for seed_row, c in zip(y, row["curves"]):
             seed_row[np.searchsorted(x, c["env_steps"])] = c["mean_return"]
-        curves[variant] = (x, y)
-    fig = curves_figure(curves, "environment steps", "evaluation return (10 episodes)", title, reference)
+        curves[variant] = (x / 1000, y)
+        bands[variant] = tuple(np.array(edge) for edge in zip(*(mean_interval(column[~np.isnan(column)]) for column in y.T)))
+    shown = {name: reference[name] for name in FIGURE_REFERENCES if name in reference}
+    fig = curves_figure(curves, "environment steps (thousands)", "evaluation return (10 episodes)",
+                        f"{title}: mean over seeds, 95% bootstrap CI", shown, bands)
+    fig.savefig(path, dpi=110)
+
+
+def plot_wall_clock(results: dict, hours: dict[str, list], path: Path, title: str) -> None:
+    """Each variant's evaluation return against the hours its seeds had trained, from ``training_hours``."""
+    from sb3_robokoop.plots import wall_clock_figure
+
+    runs = {variant: [(seed_hours, curve["mean_return"]) for seed_hours, curve in zip(hours.get(variant, []), row["curves"])
+                      if seed_hours is not None] for variant, row in results.items()}
+    fig = wall_clock_figure({variant: seeds for variant, seeds in runs.items() if seeds},
+                            f"{title}: return against training time (each run on the CPU it trained on)")
     fig.savefig(path, dpi=110)
 
 
@@ -219,6 +272,11 @@ def summarise(experiment: str, variants: list[str], args) -> None:
               "same_run": {variant: "/".join(SAME_RUN[experiment, variant]) for variant in results
                            if (experiment, variant) in SAME_RUN},
               "random_return": random_action_return(args.env, args.eval_episodes)}
+    repeat = ACTION_REPEAT[args.env]
+    report["training_hours"] = {
+        variant: [training_hours(experiment, variant, seed, args.env, args.profile, np.array(curve["env_steps"]) // repeat)
+                  for seed, curve in zip(results[variant]["seeds"], results[variant]["curves"])]
+        for variant in CURRENT_ARMS.get(experiment, []) if variant in results}
     name = f"_{args.env}{profile_suffix(args.profile)}"
     (paths.BENCH / f"{experiment}{name}.json").write_text(json.dumps(report, indent=1))
     if results:
@@ -229,6 +287,8 @@ def summarise(experiment: str, variants: list[str], args) -> None:
         current = {v: results[v] for v in CURRENT_ARMS[experiment] if v in results}
         if current:
             plot_curves(current, reference, paths.BENCH / f"{experiment}{name}.png", f"{title}, current arms")
+            plot_wall_clock(current, report["training_hours"], paths.BENCH / f"{experiment}_wall_clock{name}.png",
+                            f"{title}, current arms")
         ablations = {v: results[v] for v in ABLATION_FIGURES.get(experiment, []) if v in results}
         if len(ablations) > 1:
             plot_curves(ablations, {"random actions": reference["random actions"]},

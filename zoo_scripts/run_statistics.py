@@ -30,6 +30,19 @@ def iqm_with_interval(run_scores, reps: int = 2000, seed: int = 0) -> tuple[floa
     return point, float(low), float(high)
 
 
+def mean_interval(run_scores, reps: int = 1000, seed: int = 0) -> tuple[float, float]:
+    """rliable's 95% stratified-bootstrap interval of the mean of the runs' scores (NaN, NaN below two runs)."""
+    from rliable import library, metrics
+
+    scores = np.asarray(run_scores, dtype=np.float64).reshape(-1, 1)
+    if len(scores) < 2:
+        return float("nan"), float("nan")
+    np.random.seed(seed)  # arch's bootstrap draws from NumPy's global generator: a fixed seed, a fixed figure
+    _, intervals = library.get_interval_estimates({"run": scores}, lambda x: np.array([metrics.aggregate_mean(x)]), reps=reps)
+    low, high = intervals["run"][:, 0]
+    return float(low), float(high)
+
+
 def paired_curve_mean_difference(first: dict, second: dict, budget: int) -> tuple[list[int], float, float | None]:
     """The seeds that both arms ran to ``budget``, the mean over them of the first arm's curve mean minus the
     second's (each curve's mean over its evaluations: the area under it), and the standard error of that mean

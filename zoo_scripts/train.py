@@ -1,8 +1,9 @@
 """``rl_zoo3 train`` with RoboKoop registered; same arguments (``-conf`` defaults to the bundled profile, see sb3_robokoop.zoo).
 
 One flag more: ``--checkpoint-dir DIR [--checkpoint-freq N]`` checkpoints atomically to DIR
-every N environment steps (default 2500) and, when DIR already holds a checkpoint, resumes
-from it exactly, so the same command starts a run and continues it after a crash.
+every N agent steps (default 2500; an agent step is ``action_repeat`` environment steps) and, when DIR
+already holds a checkpoint, resumes from it exactly, so the same command starts a run and continues it
+after a crash. A run that finished resumes with nothing left to train.
 
 It keeps the memory a gradient step frees for the next one (``sb3_robokoop.allocator``).
 """
@@ -15,7 +16,7 @@ from sb3_robokoop.zoo import register_with_zoo, use_atomic_checkpoints
 
 
 def main() -> None:
-    retain_freed_memory()  # the CPU step 0.85x the CPU time (benchmark_compute.py --allocator)
+    retain_freed_memory()  # docs/performance.md: the memory a step frees is kept for the next
     register_with_zoo()
     from rl_zoo3.train import train
 
