@@ -46,3 +46,19 @@ def test_no_task_with_both_arms_at_the_budget_gives_no_aggregate():
     out = aggregate.aggregate(results, reps=50)
     assert out["tasks"] == [] and "robokoop" not in out
     assert out["per_task"]["reacher-easy"]["seeds"] == []
+
+
+def test_the_mean_interval_is_scipys_percentile_bootstrap_of_the_mean():
+    """rliable's stratified bootstrap of one task's runs against SciPy's percentile bootstrap of the mean. Both draw
+    their resamples from NumPy's ``RandomState(0)`` here (arch from the global one that ``mean_interval`` seeds), so
+    the intervals agree to rounding."""
+    from scipy import stats
+
+    from zoo_scripts.run_statistics import mean_interval
+
+    scores = np.random.default_rng(3).normal(500.0, 100.0, 40)
+    low, high = mean_interval(scores, reps=4000)
+    reference = stats.bootstrap((scores,), np.mean, n_resamples=4000, method="percentile", random_state=0).confidence_interval
+    assert (low, high) == pytest.approx((reference.low, reference.high), rel=1e-9)
+    assert low < scores.mean() < high
+    assert np.isnan(mean_interval([1.0])).all()

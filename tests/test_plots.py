@@ -49,3 +49,15 @@ def test_reference_labels_stand_apart_and_in_order():
     assert reference_label_positions([100.0, 500.0], gap=40.0) == [100.0, 500.0]
     # 500-520 spread to 500 / 520 / 540, centred on 510: 490 / 510 / 530; 545 is then lifted to 550, 20 above 530
     np.testing.assert_allclose(reference_label_positions([500.0, 510.0, 520.0, 545.0], gap=20.0), [490, 510, 530, 550])
+
+
+def test_each_seed_is_a_thin_line_and_the_band_is_the_one_given():
+    x = np.array([10.0, 20.0, 30.0])
+    y = np.array([[1.0, 2.0, 3.0], [3.0, 4.0, 5.0]])
+    low, high = np.array([np.nan, 2.5, 3.5]), np.array([np.nan, 3.5, 4.5])
+    fig = curves_figure({"run": (x, y)}, "x", "y", "t", bands={"run": (low, high)})
+    seeds = [line for line in fig.axes[0].get_lines() if line.get_label() == "_seed"]
+    assert [list(line.get_ydata()) for line in seeds] == [[1.0, 2.0, 3.0], [3.0, 4.0, 5.0]]
+    [band] = fig.axes[0].collections
+    vertices = band.get_paths()[0].vertices
+    assert vertices[:, 1].min() == 2.5 and vertices[:, 1].max() == 4.5 and vertices[:, 0].min() == 20.0  # no band at 10
