@@ -7,6 +7,8 @@ VENV ?= .venv
 TORCH ?= torch==2.13.0
 ENV_ID ?= RoboKoop/cartpole-swingup-v0
 TRAIN_ARGS ?= --eval-freq 1250 --eval-episodes 5 -tb runs
+# SEED=N fixes the run's seed (by default the zoo draws one)
+SEED ?=
 CHECKPOINT_DIR ?= checkpoints/$(ENV_ID)
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -36,7 +38,7 @@ system-libs:
 # TensorBoard logs go to runs/ (`tensorboard --logdir runs`; docs/diagnostics.md says what each curve shows).
 train: setup
 	$(PY) zoo_scripts/train.py --algo robokoop --env $(ENV_ID) -conf hyperparams/robokoop_cpu.yml --progress \
-		--checkpoint-dir $(CHECKPOINT_DIR) --checkpoint-freq 2500 $(TRAIN_ARGS)
+		--checkpoint-dir $(CHECKPOINT_DIR) --checkpoint-freq 2500 $(if $(SEED),--seed $(SEED)) $(TRAIN_ARGS)
 
 lint: setup
 	$(VENV)/bin/ruff check sb3_robokoop tests zoo_scripts custom_envs.py

@@ -142,8 +142,12 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
     current = [v for v in CURRENT_ARMS[name] if v in data["results"]]
     others = [v for v in data["results"] if v not in current
               and f"{name}/{v}" not in data["same_run"].values()]  # not again under its own name
-    lines = [f"## {name.replace('_', ' ').capitalize()}: {data['task']}", "", f"`{commands[name]}`, profile `{data['profile']}`, "
-             f"budget {budget // 1000}k environment steps.", "",
+    hours = [h[-1] for variant in current for h in data.get("training_hours", {}).get(variant, []) if h]
+    cost = (f" Its {len(hours)} runs of the current arms trained for {sum(hours):.1f} hours in all (their machines and "
+            "threads are in Provenance)." if hours else "")
+    lines = [f"## {name.replace('_', ' ').capitalize()}: {data['task']}", "",
+             " and ".join(f"`{command}`" for command in commands[name]) + f", profile `{data['profile']}`, "
+             f"budget {budget // 1000}k environment steps." + cost, "",
              "| arm | seeds | reached | return at the end | IQM [95% CI] | curve mean | per seed |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for variant in current:

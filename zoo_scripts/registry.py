@@ -259,12 +259,15 @@ def describe_pins(variant: str, profile: str = "cpu") -> str:
                      for key, value in values.items())
 
 
-def report_commands() -> dict[str, str]:
-    """The command that trains and publishes each experiment's runs, as the report names it."""
-    return {"sample_efficiency": "python zoo_scripts/experiments.py sample-efficiency --seeds 0 1 2 --threads 1",
-            "ladder": "python zoo_scripts/experiments.py ladder --seeds 0 1 2 --threads 1",
-            "init_ablation": "python zoo_scripts/experiments.py init-ablation --seeds 0",
-            "long_budget": "python zoo_scripts/experiments.py long-budget --seeds 0 --threads 1"}
+def report_commands() -> dict[str, list[str]]:
+    """The commands that train and publish exactly the runs of each experiment's table of current arms, as the report
+    names them (an ablation of the archive adds ``--variants <its name>``)."""
+    experiments = "python zoo_scripts/experiments.py"
+    return {"sample_efficiency": [f"{experiments} sample-efficiency --variants robokoop contrastive --seeds 0 1 2 3 4 --jobs 2",
+                                  f"{experiments} sample-efficiency --variants sac --seeds 0"],
+            "ladder": [f"{experiments} ladder --variants robokoop sac --seeds 0 1 2 --jobs 2"],
+            "init_ablation": [f"{experiments} init-ablation --seeds 0 --jobs 2"],
+            "long_budget": [f"{experiments} long-budget --seeds 0 --threads 1"]}
 
 
 def env_id(task: str, profile: str = "cpu") -> str:

@@ -1,11 +1,11 @@
 # RoboKoop CPU profile: the paper's method and hyperparameters, sized for a laptop CPU.
 # Changes from robokoop.yml: 72 px frames cropped to 64, rendered with a 1024 px shadow map, batch 64,
-# a 64-dim latent (32 complex modes; the paper's 256 learned less here, README), a second stride-2
-# convolution (conv_strides 2, 2, 1, 1: as good over 3 seeds at 0.46x the gradient step, README),
-# 3-step TD targets (n_step 3: higher at 100k over 3 seeds at no cost per step, README), the SPR-form latent
-# loss (self_predictive: the Koopman rollout trains the encoder against EMA targets; higher at 100k over 5
-# seeds at 1.03x the step, README) and channels_last convolutions, in float32 (bf16 autocast learned less on a
-# CPU with native bf16, README). n_timesteps counts agent steps (see robokoop.yml).
+# a 64-dim latent (32 complex modes; the paper's 256 learned less here), a second stride-2 convolution
+# (conv_strides 2, 2, 1, 1: as good over 3 seeds at 0.43x the gradient step), 3-step TD targets (n_step 3:
+# higher at 100k over 3 seeds at no cost per step), the SPR-form latent loss (self_predictive: the Koopman
+# rollout trains the encoder against EMA targets; higher at 100k over 5 seeds at 1.03x the step) and
+# channels_last convolutions, in float32 (bf16 autocast learned less on a CPU with native bf16).
+# The measurement behind each: docs/choices.md. n_timesteps counts agent steps (see robokoop.yml).
 
 default: &cpu
   policy: 'CnnPolicy'

@@ -4,7 +4,7 @@
 # vector instead of a frame: Q nets [256, 256] (SB3 SAC's MlpPolicy default; the pixel
 # profile's 1024-wide critic made a 100k-step cartpole run 24 min instead of ~7) and 32
 # complex modes (features_dim 64: 34 ms per gradient step at one thread against 52 ms at
-# 256, README "Choices the paper leaves open"). n_timesteps counts agent steps.
+# 256; docs/choices.md, "The state policy's sizes"). n_timesteps counts agent steps.
 
 default: &state
   policy: 'MlpPolicy'

@@ -1,6 +1,8 @@
 # SB3 SAC "CnnPolicy" from pixels on the same envs: the baseline through the same command.
 # Same frames (100 px; SB3's NatureCNN needs >= 36 px and does not crop), frame stack,
-# buffer, batch and budgets as robokoop.yml. n_timesteps counts agent steps.
+# buffer, batch and budgets as robokoop.yml. n_timesteps counts agent steps. The experiments'
+# `sac` arm trains on the frames RoboKoop's profile crops to and with its batch (zoo_scripts/registry.py,
+# variant_config): 64 px and batch 64 on the CPU profile, 84 px and batch 128 on the paper's.
 
 default: &sac
   policy: 'CnnPolicy'
