@@ -40,22 +40,9 @@ def eigenvalue_figure(eigenvalues: dict[str, np.ndarray], title: str = ""):
 LINE_STYLES = ("-", "--", "-.")
 
 
-def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str, ylabel: str, title: str,
-                  reference: dict[str, float] | None = None, bands: dict[str, tuple[np.ndarray, np.ndarray]] | None = None):
-    """The mean over seeds of several runs, each seed as a thin line beside it and, where given, a band around the
-    mean (a confidence interval the caller computes): ``{name: (x (T,), y (seeds, T))}``.
-
-    ``y`` is NaN where a seed has no value (a run still going): the mean at each x is over the seeds that reached
-    it, drawn with hollow markers where that is not every seed, and the label says how many seeds reach the end.
-
-    :param curves: each run's ``(x (T,), y (seeds, T))``, by name; NaN where a seed has no evaluation.
-    :param xlabel: the x axis's label.
-    :param ylabel: the y axis's label.
-    :param title: the figure's title.
-    :param reference: horizontal reference lines, value by label.
-    :param bands: each run's band ``(low (T,), high (T,))`` on the same x, by name; NaN where it has none.
-    """
-    fig, ax = plt.subplots(figsize=(9, 4.8))
+def _draw_curves(ax, curves: dict[str, tuple[np.ndarray, np.ndarray]], bands: dict | None) -> None:
+    """Draw each run's mean over seeds (hollow markers where not every seed reached it), its seeds as thin lines and
+    its band, as ``curves_figure`` describes."""
     colours = plt.get_cmap("tab10").colors
     for index, (name, (x, y)) in enumerate(curves.items()):
         y = np.atleast_2d(np.asarray(y, dtype=float))
@@ -77,6 +64,25 @@ def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str,
         if bands and name in bands:
             low, high = (np.asarray(edge, dtype=float)[kept] for edge in bands[name])
             ax.fill_between(x, low, high, where=~np.isnan(low), color=style["color"], alpha=0.15, lw=0)
+
+
+def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str, ylabel: str, title: str,
+                  reference: dict[str, float] | None = None, bands: dict[str, tuple[np.ndarray, np.ndarray]] | None = None):
+    """The mean over seeds of several runs, each seed as a thin line beside it and, where given, a band around the
+    mean (a confidence interval the caller computes): ``{name: (x (T,), y (seeds, T))}``.
+
+    ``y`` is NaN where a seed has no value (a run still going): the mean at each x is over the seeds that reached
+    it, drawn with hollow markers where that is not every seed, and the label says how many seeds reach the end.
+
+    :param curves: each run's ``(x (T,), y (seeds, T))``, by name; NaN where a seed has no evaluation.
+    :param xlabel: the x axis's label.
+    :param ylabel: the y axis's label.
+    :param title: the figure's title.
+    :param reference: horizontal reference lines, value by label.
+    :param bands: each run's band ``(low (T,), high (T,))`` on the same x, by name; NaN where it has none.
+    """
+    fig, ax = plt.subplots(figsize=(9, 4.8))
+    _draw_curves(ax, curves, bands)
     names_at: dict[float, list[str]] = {}
     for name, value in (reference or {}).items():
         names_at.setdefault(value, []).append(name)
@@ -97,6 +103,36 @@ def curves_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], xlabel: str,
     ax.set_title(title)
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def panels_figure(panels: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], xlabel: str, ylabel: str, title: str,
+                  bands: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] | None = None, columns: int = 3):
+    """Small multiples: one panel per title, each with its own few runs drawn as in ``curves_figure`` (the first run of
+    every panel in the same colour, so that a baseline repeated in each reads alike).
+
+    :param panels: each panel's runs ``{name: (x (T,), y (seeds, T))}``, by the panel's title.
+    :param xlabel: the x axes' label.
+    :param ylabel: the y axes' label.
+    :param title: the figure's title.
+    :param bands: each panel's bands ``{name: (low (T,), high (T,))}``, by the panel's title.
+    :param columns: panels per row.
+    """
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.2 * rows), sharex=True, sharey=True, squeeze=False)
+    for ax, (panel_title, curves) in zip(axes.flat, panels.items()):
+        _draw_curves(ax, curves, (bands or {}).get(panel_title))
+        ax.set_title(panel_title, fontsize=8)
+        ax.legend(fontsize=6, loc="upper left", frameon=False)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel(xlabel)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(ylabel)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
 

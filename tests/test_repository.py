@@ -159,3 +159,9 @@ def test_a_score_averages_only_the_seeds_that_reached_the_budget():
     assert iqm_cell(row, 100_000).startswith("675.0")
     assert score({"seeds": [2], "curves": [curve(60_000, 400.0)]}, 100_000) == "stopped: 400.0 at 60k"
     assert score({"seeds": [0], "curves": [curve(100_000, 700.0)]}, 100_000) == "700.0 (1 seed)"
+
+
+def test_every_figure_is_linked_from_a_page():
+    pages = "\n".join(path.read_text() for path in [ROOT / "README.md", ROOT / "BENCHMARKS.md", *(ROOT / "docs").glob("*.md")])
+    unlinked = [path.name for path in sorted((ROOT / "benchmarks").glob("*.png")) if f"benchmarks/{path.name})" not in pages]
+    assert unlinked == []

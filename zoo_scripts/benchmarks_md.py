@@ -26,6 +26,7 @@ from zoo_scripts.report_sections import (
     probe_section,
     retargeting_section,
     robustness_section,
+    tasks_figure,
 )
 from zoo_scripts.run_statistics import paired_curve_mean_difference
 
@@ -267,6 +268,7 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     """Build the page from the committed result files and write it to ``out`` (default: the repository's BENCHMARKS.md),
     and the archive page of ablations to ``ARCHIVE_PAGE`` beside it."""
 
+    tasks_figure(paths.BENCH if out is None else out.parent / "benchmarks")  # a page built elsewhere gets its own copy
     experiments = {name: data for name in ("sample_efficiency", "ladder", "init_ablation") if (data := load_result(name))}
     pixels, ladder = experiments.get("sample_efficiency"), experiments.get("ladder")
     long_budget = load_result("long_budget")

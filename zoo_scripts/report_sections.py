@@ -4,6 +4,7 @@ eigenspectrum, robustness, re-targeting, long budget, ``make train``, the other 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from zoo_scripts import aggregate, paths
 from zoo_scripts.registry import BENCHMARK_TASK, CURRENT_ARMS, DEFAULT_PROFILES, PUBLISHED_100K
@@ -148,6 +149,11 @@ def long_budget_section() -> str:
             at = dict(zip(curve["env_steps"], curve["mean_return"]))
             mark = " *" if "continues_from_env_steps" in curve else ""
             lines.append(f"| {arm} | {seed}{mark} | " + " | ".join(f"{at[step]:.1f}" if step in at else "" for step in steps) + " |")
+    figures = [(label, f"long_budget{kind}_{data['task']}.png") for label, kind in
+               (("the arms", ""), ("against training time", "_wall_clock"), ("each beside the default", "_ablations"))]
+    shown = [f"[{label}](benchmarks/{name})" for label, name in figures if (paths.BENCH / name).exists()]
+    if shown:
+        lines += ["", "Figures: " + ", ".join(shown) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -192,9 +198,44 @@ def other_tasks_section() -> str:
             published = ""  # once per task
     if not rows:
         return ""
+    figures = [f"[{path.stem.split('_', 2)[2]}](benchmarks/{path.stem}.png)" for path in tasks
+               if (path.parent / f"{path.stem}.png").exists()]
+    panels = paths.BENCH / TASKS_FIGURE
     return "\n".join(["## Other tasks (`python zoo_scripts/experiments.py sample-efficiency --env <task>`)", "",
                       "| task | arm | seeds | reached | return at the end | curve mean | published |",
-                      "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
+                      "| --- | --- | --- | --- | --- | --- | --- |", *rows,
+                      *(["", f"![the paper's tasks](benchmarks/{TASKS_FIGURE})", "",
+                         "A panel per task: the mean over seeds with rliable's 95% bootstrap interval where two or more "
+                         "seeds reached a point, each seed a thin line."] if panels.exists() else []),
+                      "", "Each task's own figure, with its reference lines: " + ", ".join(figures) + "."]) + "\n"
+
+
+#: The figure of the paper's tasks, a panel each, that ``tasks_figure`` writes under benchmarks/.
+TASKS_FIGURE = "sample_efficiency_tasks.png"
+
+
+def tasks_figure(folder: Path) -> None:
+    """Draw the current arms of every task with a result file, a panel per task, into ``folder / TASKS_FIGURE``."""
+    from sb3_robokoop.plots import panels_figure
+    from zoo_scripts.run_results import curves_and_bands
+
+    panels, bands = {}, {}
+    for task in aggregate.TASKS:
+        path = paths.BENCH / f"sample_efficiency_{task}.json"
+        if not path.exists():
+            continue
+        results = json.loads(path.read_text())["results"]
+        arms = {arm: results[arm] for arm in CURRENT_ARMS["sample_efficiency"] if arm in results and arm != "sac"}
+        curves, task_bands = curves_and_bands(arms)
+        panels[task] = {arm: curves[arm] for arm in arms}
+        bands[task] = task_bands
+    if len(panels) < 2:
+        return
+    fig = panels_figure(panels, "environment steps (thousands)", "evaluation return",
+                        "the paper's tasks from pixels, CPU profile: mean over seeds, 95% bootstrap CI",
+                        bands, columns=min(len(panels), 3))
+    folder.mkdir(parents=True, exist_ok=True)
+    fig.savefig(folder / TASKS_FIGURE, dpi=110)
 
 
 def aggregate_section() -> str:

@@ -26,6 +26,7 @@ from zoo_scripts.registry import (
     PUBLISHED_100K,
     PUBLISHED_500K,
     SAME_RUN,
+    describe_variant,
     env_id,
 )
 from zoo_scripts.run_statistics import iqm_with_interval, mean_interval
@@ -223,23 +224,45 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str, p
 FIGURE_REFERENCES = ("RoboKoop (paper)", "DrQ (its paper)", "random actions")
 
 
-def plot_curves(results: dict, reference: dict[str, float], path: Path, title: str) -> None:
-    """Each variant's mean learning curve over seeds, its seeds as thin lines and rliable's 95% bootstrap interval of
-    the mean as a band (where two or more seeds reached a point), x in thousands of environment steps; of
-    ``reference``, the lines named in ``FIGURE_REFERENCES``."""
-    from sb3_robokoop.plots import curves_figure
-
+def curves_and_bands(results: dict) -> tuple[dict, dict]:
+    """Each variant's ``(x in thousands of environment steps, returns (seeds, T))``, NaN past a seed's last evaluation,
+    and rliable's 95% bootstrap interval of the mean at each x where two or more seeds reached it."""
     curves, bands = {}, {}
-    for variant, row in results.items():  # seeds still training end early: NaN past their last evaluation
+    for variant, row in results.items():
         x = np.array(sorted(set().union(*(c["env_steps"] for c in row["curves"]))))
         y = np.full((len(row["curves"]), len(x)), np.nan)
         for seed_row, c in zip(y, row["curves"]):
             seed_row[np.searchsorted(x, c["env_steps"])] = c["mean_return"]
         curves[variant] = (x / 1000, y)
         bands[variant] = tuple(np.array(edge) for edge in zip(*(mean_interval(column[~np.isnan(column)]) for column in y.T)))
+    return curves, bands
+
+
+def plot_curves(results: dict, reference: dict[str, float], path: Path, title: str) -> None:
+    """Each variant's mean learning curve over seeds, its seeds as thin lines and rliable's 95% bootstrap interval of
+    the mean as a band (where two or more seeds reached a point), x in thousands of environment steps; of
+    ``reference``, the lines named in ``FIGURE_REFERENCES``."""
+    from sb3_robokoop.plots import curves_figure
+
+    curves, bands = curves_and_bands(results)
     shown = {name: reference[name] for name in FIGURE_REFERENCES if name in reference}
     fig = curves_figure(curves, "environment steps (thousands)", "evaluation return (10 episodes)",
                         f"{title}: mean over seeds, 95% bootstrap CI", shown, bands)
+    fig.savefig(path, dpi=110)
+
+
+def plot_ablations(results: dict, baseline: str, task: str, profile: str, path: Path, title: str) -> None:
+    """One panel per ablation, each beside ``baseline`` (the default), titled by what the ablation changes."""
+    import textwrap
+
+    from sb3_robokoop.plots import panels_figure
+
+    curves, bands = curves_and_bands(results)
+    titles = {variant: textwrap.fill(textwrap.shorten(f"{variant}: {describe_variant(variant, profile, task)}", 110), 55)
+              for variant in curves if variant != baseline}
+    fig = panels_figure({titles[v]: {baseline: curves[baseline], v: curves[v]} for v in titles}, "environment steps (thousands)",
+                        "evaluation return", f"{title}: each beside {baseline}, mean over seeds, 95% bootstrap CI",
+                        {titles[v]: {baseline: bands[baseline], v: bands[v]} for v in titles})
     fig.savefig(path, dpi=110)
 
 
@@ -291,7 +314,7 @@ def summarise(experiment: str, variants: list[str], args) -> None:
                             f"{title}, current arms")
         ablations = {v: results[v] for v in ABLATION_FIGURES.get(experiment, []) if v in results}
         if len(ablations) > 1:
-            plot_curves(ablations, {"random actions": reference["random actions"]},
-                        paths.BENCH / f"{experiment}_ablations{name}.png", f"{title}, ablations")
+            plot_ablations(ablations, ABLATION_FIGURES[experiment][0], args.env, args.profile,
+                           paths.BENCH / f"{experiment}_ablations{name}.png", f"{title}, ablations")
 
 
