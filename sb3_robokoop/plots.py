@@ -164,6 +164,33 @@ def wall_clock_figure(runs: dict[str, list[tuple[list[float], list[float]]]], ti
     return fig
 
 
+def robustness_figure(results: dict[str, dict[str, np.ndarray]], axes_info: dict[str, tuple[str, list[str]]], title: str):
+    """A panel per perturbation: each variant's mean over models of a score at every level, with the models' min-max
+    as error bars where there are several, and a line at 1.
+
+    :param results: each perturbation's ``{variant: scores (models, levels)}``, by the perturbation's name.
+    :param axes_info: each perturbation's ``(x label, tick labels)``.
+    :param title: the figure's title.
+    """
+    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.8), sharey=True, squeeze=False)
+    for ax, (kind, by_variant) in zip(axes[0], results.items()):
+        xlabel, ticks = axes_info[kind]
+        for variant, scores in by_variant.items():
+            mean = scores.mean(axis=0)
+            spread = np.stack([mean - scores.min(axis=0), scores.max(axis=0) - mean]) if len(scores) > 1 else None
+            ax.errorbar(range(len(ticks)), mean, yerr=spread, marker="o", capsize=3,
+                        label=f"{variant} ({len(scores)} model{'s' if len(scores) > 1 else ''})")
+        ax.axhline(1.0, color="grey", lw=0.8, ls=":")
+        ax.set_xticks(range(len(ticks)), ticks, fontsize=7)
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("return / unperturbed return")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def reference_label_positions(values: list[float], gap: float) -> list[float]:
     """Heights for the labels of sorted reference ``values``, at least ``gap`` apart: a run of values closer than
     ``gap`` is spread upwards at that spacing, then centred on the values it labels; values further apart keep

@@ -61,3 +61,23 @@ def test_each_seed_is_a_thin_line_and_the_band_is_the_one_given():
     [band] = fig.axes[0].collections
     vertices = band.get_paths()[0].vertices
     assert vertices[:, 1].min() == 2.5 and vertices[:, 1].max() == 4.5 and vertices[:, 0].min() == 20.0  # no band at 10
+
+
+def test_the_robustness_figure_divides_each_model_by_its_own_unperturbed_return(tmp_path, monkeypatch):
+    """Two models at 200 and 400 unperturbed and 100 at the next level: 0.5 and 0.25 of their own, mean 0.375."""
+    import json
+
+    from zoo_scripts import model_evaluation, paths
+
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    levels = {kind: values[:2] for kind, values in model_evaluation.PERTURBATIONS.items()}
+    monkeypatch.setattr(model_evaluation, "PERTURBATIONS", levels)
+    results = {kind: {"robokoop": [[200.0, 100.0], [400.0, 100.0]]} for kind in levels}
+    (tmp_path / "robustness_cartpole-swingup.json").write_text(json.dumps({"results": results, "episodes": 10}))
+    captured = {}
+    monkeypatch.setattr("sb3_robokoop.plots.robustness_figure",
+                        lambda normalised, axes, title: captured.update(normalised=normalised, axes=axes) or curves_figure({}, "", "", ""))
+    model_evaluation.plot_robustness("cartpole-swingup")
+    np.testing.assert_allclose(captured["normalised"]["rain_density"]["robokoop"].mean(axis=0), [1.0, 0.375])
+    assert captured["axes"]["camera_jerk"][1] == ["none", "low\n0.5, 0.75"]  # cartpole's calibrated low level
+    assert (tmp_path / "robustness_cartpole-swingup.png").exists()

@@ -157,22 +157,33 @@ def robustness(task: str, variants: list[str], seeds: list[int], episodes: int, 
             results[kind].setdefault(key.split("/")[0], []).append(entry["scores"][kind])
     out.write_text(json.dumps({"levels": PERTURBATIONS, "results": results, "episodes": episodes,
                                "frames": FRAMES_AS_TRAINED, "per_model": per_model}, indent=1))
-    import matplotlib
+    plot_robustness(task)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(PERTURBATIONS), figsize=(4 * len(PERTURBATIONS), 3.6))
-    for ax, (kind, levels) in zip(axes, PERTURBATIONS.items()):
-        for variant, runs in results[kind].items():
-            runs = np.array(runs)
-            ax.errorbar(range(len(levels)), runs.mean(0), yerr=runs.std(0) if len(runs) > 1 else None, marker="o",
-                        label=f"{variant} ({len(runs)} seed{'s' if len(runs) > 1 else ''})", capsize=3)
-        ax.set_xticks(range(len(levels)), [str(v) for v in levels])
-        ax.set(title=kind.replace("_", " "), ylabel="return", xlabel="level")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
+def level_axes(task: str) -> dict[str, tuple[str, list[str]]]:
+    """Each perturbation's x axis: its label with the level's unit, and each level's tick with its value."""
+    from sb3_robokoop.envs import CameraJerk, Rain
+
+    jerk = CameraJerk.TASK_LEVELS.get(task, CameraJerk.LEVELS)
+    return {"gaussian_noise_std": ("pixel noise std (fraction of 255)", [f"{v:g}" for v in PERTURBATIONS["gaussian_noise_std"]]),
+            "rain_density": ("rain: streak starts per pixel",
+                             [f"{level}\n{Rain.LEVELS.get(level, 0):g}" for level in PERTURBATIONS["rain_density"]]),
+            "camera_jerk": ("camera jerk: max shift (px at 100 px), max rotation (deg)",
+                            [level if level == "none" else f"{level}\n{jerk[level][0]:g}, {jerk[level][1]:g}"
+                             for level in PERTURBATIONS["camera_jerk"]]),
+            "external_force_p": ("external force: probability a step's action is random",
+                                 [f"{v:g}" for v in PERTURBATIONS["external_force_p"]])}
+
+
+def plot_robustness(task: str) -> None:
+    """``benchmarks/robustness_<task>.png`` from its JSON: each model's return at every level divided by its own
+    unperturbed return (level 0), the mean over a variant's models with their spread."""
+    from sb3_robokoop.plots import robustness_figure
+
+    data = json.loads((paths.BENCH / f"robustness_{task}.json").read_text())
+    normalised = {kind: {variant: np.array(runs) / np.array(runs)[:, :1] for variant, runs in by_variant.items()}
+                  for kind, by_variant in data["results"].items()}
+    fig = robustness_figure(normalised, level_axes(task),
+                            f"{task}: return under each perturbation relative to the same model unperturbed "
+                            f"({data['episodes']} episodes a level)")
     fig.savefig(paths.BENCH / f"robustness_{task}.png", dpi=110)
-
-

@@ -126,7 +126,6 @@ class CameraJerk(_FramePerturbation):
         100-pixel frame.
     :param task: ``"<domain>-<task>"`` whose calibration the named levels use; default: the
         wrapped ``DMCPixels``' own task (``LEVELS`` for an env that is not one).
-
     :param env: the pixel environment (uint8 frames) to perturb.
     """
 
