@@ -4,10 +4,8 @@ A CPU training step allocates and frees the same activation buffers every time (
 net's outputs are 1-8 MB at the CPU profile's 64 px, batch 64). glibc's malloc serves
 blocks above its mmap threshold with ``mmap`` and gives them back with ``munmap``, and
 trims the top of its heap once more than its trim threshold is free; the next step then
-touches fresh pages, each a minor page fault the kernel zero-fills. Measured on a CPU
-profile step at one thread (``benchmark_compute.py --allocator``, benchmarks/allocator.json):
-9629 faults per step and 0.012 s of system time against 0.144 s of user time. Raising both thresholds
-keeps freed blocks in the heap for reuse. The cost is memory: the process keeps its peak
+touches fresh pages, each a minor page fault the kernel zero-fills (thousands a step; the measurement is
+in docs/performance.md). Raising both thresholds keeps freed blocks in the heap for reuse. The cost is memory: the process keeps its peak
 heap instead of returning it between steps.
 
 This changes the allocator of the whole process, so it is a call the training script

@@ -83,8 +83,8 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         self.conv_strides = self._check_strides(conv_strides, num_layers, crop_size)
         layers: list[nn.Module] = []
         for i, stride in enumerate(self.conv_strides):
-            # in place: a convolution keeps its input, not its output, for its backward pass; the gradients are the same
-            # bit for bit, and the CPU profile's step is 2% cheaper (benchmark_compute.py --relu)
+            # in place: a convolution keeps its input, not its output, for its backward pass, so the gradients are the
+            # same bit for bit and a copy per layer is saved (docs/performance.md)
             layers += [nn.Conv2d(channels if i == 0 else num_filters, num_filters, 3, stride=stride), nn.ReLU(inplace=True)]
         self.convs = nn.Sequential(*layers, nn.Flatten())
         with th.no_grad():

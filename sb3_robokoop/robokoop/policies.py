@@ -63,8 +63,8 @@ ENCODER_UPDATES = ("joint", "per_loss")
 def fused_adam_available(optimizer_class: type[th.optim.Optimizer], device: th.device) -> bool:
     """Whether ``optimizer_class`` (Adam or AdamW) has a fused kernel on ``device`` in this torch.
 
-    Fused Adam made the CPU profile's gradient step 18% cheaper (0.484 vs 0.592 s, side by side
-    at one thread on an Intel Xeon with AMX; docs/performance.md). Used unless ``optimizer_kwargs`` say otherwise.
+    Fused Adam updates every parameter of an optimiser in one kernel instead of several per tensor, a sizeable part
+    of a CPU gradient step (docs/performance.md). Used unless ``optimizer_kwargs`` say otherwise.
 
     :param optimizer_class: the optimiser class the policy uses.
     :param device: the device of the parameters.
