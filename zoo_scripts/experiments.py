@@ -95,7 +95,8 @@ def cmd_init_ablation(args) -> None:
 
 def cmd_summary(args) -> None:
     summarise("sample_efficiency", args.variants, args)
-    summarise("init_ablation", list(INIT_VARIANTS), args)
+    if experiment_runs("init_ablation", args.env, args.profile).exists():
+        summarise("init_ablation", list(INIT_VARIANTS), args)
     if experiment_runs("long_budget", args.env, args.profile).exists():
         summarise("long_budget", CURRENT_ARMS["long_budget"], argparse.Namespace(**{**vars(args), **LONG_BUDGET_DEFAULTS}))
     if experiment_runs("ladder", args.env, "state").exists():

@@ -198,8 +198,10 @@ def other_tasks_section() -> str:
             published = ""  # once per task
     if not rows:
         return ""
-    figures = [f"[{path.stem.split('_', 2)[2]}](benchmarks/{path.stem}.png)" for path in tasks
-               if (path.parent / f"{path.stem}.png").exists()]
+    figures = [f"[{label}](benchmarks/{name})" for path in tasks for label, name in
+               ((path.stem.split("_", 2)[2], f"{path.stem}.png"),
+                (f"{path.stem.split('_', 2)[2]} against training time", f"sample_efficiency_wall_clock_{path.stem.split('_', 2)[2]}.png"))
+               if (path.parent / name).exists()]
     panels = paths.BENCH / TASKS_FIGURE
     return "\n".join(["## Other tasks (`python zoo_scripts/experiments.py sample-efficiency --env <task>`)", "",
                       "| task | arm | seeds | reached | return at the end | curve mean | published |",
