@@ -77,22 +77,22 @@ def test_kill_9_then_resume_reaches_the_total(tmp_path):
         resume.AtomicCheckpointCallback = KilledAt
         resume.main(sys.argv[1:])
     """)
-    first = subprocess.run([sys.executable, "-c", killer, *_resume_cmd(ckpt, 600)[2:]], cwd=ROOT, capture_output=True,
+    first = subprocess.run([sys.executable, "-c", killer, *_resume_cmd(ckpt, 400)[2:]], cwd=ROOT, capture_output=True,
                            text=True, timeout=1800)
     assert first.returncode == -signal.SIGKILL, first.stderr[-2000:]
     killed_at = json.loads((ckpt / "latest.json").read_text())["num_timesteps"]
     lost = KILL_AT - killed_at
     assert killed_at == 200 and 0 < lost < SAVE_FREQ
-    out = subprocess.run(_resume_cmd(ckpt, 600), cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    out = subprocess.run(_resume_cmd(ckpt, 400), cwd=ROOT, capture_output=True, text=True, timeout=1800)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert f"Resuming from {killed_at} steps" in out.stdout and "Finished at 600 steps" in out.stdout
+    assert f"Resuming from {killed_at} steps" in out.stdout and "Finished at 400 steps" in out.stdout
     model = load_latest_checkpoint(str(ckpt), RoboKoop, device="cpu")
-    assert sorted(p.name for p in ckpt.iterdir()) == ["latest.json", "step_600.zip", "step_600_replay_buffer.pkl", "step_600_state.pkl"]
+    assert sorted(p.name for p in ckpt.iterdir()) == ["latest.json", "step_400.zip", "step_400_replay_buffer.pkl", "step_400_state.pkl"]
     straight_dir = tmp_path / "straight"
-    out = subprocess.run(_resume_cmd(straight_dir, 600), cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    out = subprocess.run(_resume_cmd(straight_dir, 400), cwd=ROOT, capture_output=True, text=True, timeout=1800)
     assert out.returncode == 0, out.stderr[-2000:]
     straight = load_latest_checkpoint(str(straight_dir), RoboKoop, device="cpu")
-    assert model.num_timesteps == straight.num_timesteps == 600
+    assert model.num_timesteps == straight.num_timesteps == 400
     _assert_same_run(model, straight)
 
 

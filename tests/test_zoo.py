@@ -71,24 +71,35 @@ def test_without_conf_the_zoo_uses_the_bundled_profile_of_the_device(tmp_path):
     assert ("crop_size=84" if gpu else "crop_size=64") in config and "learning_starts" in config
     model = RoboKoop.load(run / "RoboKoop-cartpole-swingup-v0.zip", device="cpu")
     assert model.num_timesteps == 1010 and model._n_updates >= 10  # a gradient step for every step past learning_starts
+    if not gpu:
+        _assert_the_cpu_profile(model)
 
 
-def test_the_bundled_cpu_profile_trains_through_the_zoo_on_any_host(tmp_path):
-    """The CPU profile named explicitly (``-conf`` of the installed file, ``--device cpu``), so that a host with a GPU,
-    whose bare command takes the paper's profile, tests the profile CPU users get too: its settings reach the model."""
-    import sb3_robokoop
-    from sb3_robokoop import RoboKoop
-
-    profile = Path(sb3_robokoop.__file__).parent / "hyperparams" / "robokoop_cpu.yml"
-    _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", str(profile), "--device", "cpu", "-n", "1010",
-         "--eval-freq", "-1", "--seed", "0", cwd=tmp_path)
-    model = RoboKoop.load(tmp_path / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1" / "RoboKoop-cartpole-swingup-v0.zip",
-                          device="cpu")
+def _assert_the_cpu_profile(model) -> None:
+    """The CPU profile's settings (robokoop_cpu.yml) reached the model, and it took gradient steps."""
     encoder = model.policy.encoder
     assert (model.n_step, model.batch_size, model.use_bf16) == (3, 64, False)
     assert model.policy.self_predictive is not None and encoder.channels_last
     assert (encoder.crop_size, encoder.conv_strides, encoder.features_dim) == (64, (2, 2, 1, 1), 64)
     assert model.observation_space.shape == (9, 72, 72) and model._n_updates >= 10
+
+
+def test_the_bundled_cpu_profile_trains_through_the_zoo_on_a_gpu_host(tmp_path):
+    """The CPU profile named explicitly (``-conf`` of the installed file, ``--device cpu``), so that a host with a GPU,
+    whose bare command takes the paper's profile, tests the profile CPU users get too. On a host without a GPU the bare
+    command above is this run, and its test checks the same settings."""
+    import torch as th
+
+    import sb3_robokoop
+    from sb3_robokoop import RoboKoop
+
+    if not th.cuda.is_available():
+        pytest.skip("no GPU: the bare command's test above trains and checks the CPU profile")
+    profile = Path(sb3_robokoop.__file__).parent / "hyperparams" / "robokoop_cpu.yml"
+    _zoo("train", "--algo", "robokoop", "--env", ENV_ID, "-conf", str(profile), "--device", "cpu", "-n", "1010",
+         "--eval-freq", "-1", "--seed", "0", cwd=tmp_path)
+    _assert_the_cpu_profile(RoboKoop.load(
+        tmp_path / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1" / "RoboKoop-cartpole-swingup-v0.zip", device="cpu"))
 
 
 def test_train_saves_final_best_and_buffer(trained):
