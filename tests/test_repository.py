@@ -126,7 +126,7 @@ def test_a_missing_precondition_skips_here_and_fails_under_ci(monkeypatch):
 
 
 def _commits_masked(page: str) -> str:
-    """BENCHMARKS.md with the provenance table's "last commit" cells blanked: they name commits of the checkout."""
+    """The archive page with the provenance table's "last commit" cells blanked: they name commits of the checkout."""
     head, _, provenance = page.partition("## Provenance")
     rows = [re.sub(r"^(\|[^|]*\|[^|]*\|)[^|]*\|", r"\1 <commit> |", line) if line.startswith("| ") else line
             for line in provenance.splitlines()]
@@ -134,16 +134,16 @@ def _commits_masked(page: str) -> str:
 
 
 def test_benchmarks_md_is_what_the_report_builds_from_the_committed_results(tmp_path):
-    """`experiments.py report` rebuilt into a temporary folder gives the committed page, commit cells aside, and the
-    committed archive page: a result file changed without the pages, or a page edited by hand, fails."""
+    """`experiments.py report` rebuilt into a temporary folder gives the committed page and the committed archive page,
+    its provenance's commit cells aside: a result file changed without the pages, or a page edited by hand, fails."""
     from zoo_scripts.benchmarks_md import ARCHIVE_PAGE, write_benchmarks_md
 
     rebuilt = tmp_path / "BENCHMARKS.md"
     write_benchmarks_md(rebuilt)
-    committed = (ROOT / "BENCHMARKS.md").read_text()
+    assert rebuilt.read_text() == (ROOT / "BENCHMARKS.md").read_text()
+    committed = (ROOT / ARCHIVE_PAGE).read_text()
     assert "## Provenance" in committed
-    assert _commits_masked(rebuilt.read_text()) == _commits_masked(committed)
-    assert (tmp_path / ARCHIVE_PAGE).read_text() == (ROOT / ARCHIVE_PAGE).read_text()
+    assert _commits_masked((tmp_path / ARCHIVE_PAGE).read_text()) == _commits_masked(committed)
 
 
 def test_a_score_averages_only_the_seeds_that_reached_the_budget():

@@ -1,10 +1,10 @@
 """Rebuild BENCHMARKS.md from the result files under benchmarks/ (``experiments.py report``).
 
-The page holds current results only: where each number was measured (provenance), a summary of the
-current defaults beside the published peers, the targets, one section per experiment (its current arms
-first, the superseded and ablation variants in one compact table), the compute figures, and a short list
-of open questions. Every figure is read from a committed JSON file; nothing here is typed by hand but the
-open questions and the targets' wording.
+The page holds current results only: a summary of the current defaults beside the published peers, the
+targets, one section per experiment with its current arms, the other tasks and the aggregate over them, the
+compute figures, and a short list of open questions. The superseded and ablation variants and where every run
+was trained (provenance) go to the archive page (``ARCHIVE_PAGE``), built by the same call. Every figure is read
+from a committed JSON file; nothing here is typed by hand but the open questions and the targets' wording.
 """
 
 from __future__ import annotations
@@ -145,7 +145,7 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
               and f"{name}/{v}" not in data["same_run"].values()]  # not again under its own name
     hours = [h[-1] for variant in current for h in data.get("training_hours", {}).get(variant, []) if h]
     cost = (f" Its {len(hours)} runs of the current arms trained for {sum(hours):.1f} hours in all (their machines and "
-            "threads are in Provenance)." if hours else "")
+            f"threads: [provenance]({ARCHIVE_PAGE}#provenance))." if hours else "")
     lines = [f"## {name.replace('_', ' ').capitalize()}: {data['task']}", "",
              " and ".join(f"`{command}`" for command in commands[name]) + f", profile `{data['profile']}`, "
              f"budget {budget // 1000}k environment steps." + cost, "",
@@ -172,7 +172,7 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
     if wall_clock.exists():
         lines += ["", f"![{name}, against training time](benchmarks/{wall_clock.name})", "",
                   "The same runs against their hours of training, evaluation included, each on the CPU and under the "
-                  "load it ran with (Provenance): a run that shared its machine took longer."]
+                  f"load it ran with ([provenance]({ARCHIVE_PAGE}#provenance)): a run that shared its machine took longer."]
     title = lines[0]
     archive = []
     if others:
@@ -202,11 +202,11 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
 ARCHIVE_PAGE = "docs/benchmarks_archive.md"
 
 
-ARCHIVE_HEADER = """# Benchmarks archive: ablations and superseded variants
+ARCHIVE_HEADER = """# Benchmarks archive: ablations, superseded variants and provenance
 
-The runs behind the choices of the defaults, read from the same committed result files as
-[BENCHMARKS.md](../BENCHMARKS.md) and rebuilt with it by `python zoo_scripts/experiments.py report`. A score
-averages only the seeds that reached the budget; a seed stopped short of it is shown apart.
+The runs behind the choices of the defaults and where every run was trained, read from the same committed result
+files as [BENCHMARKS.md](../BENCHMARKS.md) and rebuilt with it by `python zoo_scripts/experiments.py report`. A
+score averages only the seeds that reached the budget; a seed stopped short of it is shown apart.
 """
 
 
@@ -277,13 +277,13 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
     parts += [current for current, _ in sections]
     parts += [other_tasks_section(), aggregate_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
-              eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS,
-              provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]
+              eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS]
     page = paths.ROOT / "BENCHMARKS.md" if out is None else out
     page.write_text("\n".join(part for part in parts if part))
     archive = page.parent / ARCHIVE_PAGE
     archive.parent.mkdir(parents=True, exist_ok=True)
-    archive.write_text("\n".join([ARCHIVE_HEADER, *(part for _, part in sections if part)]))
+    archive.write_text("\n".join([ARCHIVE_HEADER, *(part for _, part in sections if part),
+                                  provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]))
 
 
 if __name__ == "__main__":
