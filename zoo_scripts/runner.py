@@ -162,15 +162,17 @@ def train_runs(runs: list[Run], jobs: int = 1, ray_address: str | None = None,
                on_finished: Callable[[Run], None] = lambda run: None) -> None:
     """Train ``runs``: ``jobs`` at a time on this machine (each a zoo process), or each as a task of the Ray cluster
     at ``ray_address`` (``"auto"``: the one this machine belongs to). ``on_finished`` is called here, one run at a
-    time, as each run ends. A run that fails does not stop the others; the failures are raised together at the end.
+    time, as each run ends, and once for the runs that had finished before. A run that fails does not stop the
+    others; the failures are raised together at the end.
     """
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     pending = [run for run in runs if not run.finished()]
-    for run in runs:
-        if run not in pending:
-            print(f"[skip] {run.name}: finished")
-            on_finished(run)
+    done = [run for run in runs if run not in pending]
+    for run in done:
+        print(f"[skip] {run.name}: finished")
+    if done:  # published once for all of them: each publication redraws every figure
+        on_finished(done[-1])
     failures = []
     if ray_address is not None:
         failures = _train_on_ray(pending, ray_address, on_finished)
