@@ -174,3 +174,12 @@ def test_runs_on_ray_write_the_result_files_of_local_runs(tmp_path, monkeypatch,
     assert published["local"] == published["ray"] and published["ray"]["sac"]["final_env_steps"] == [1600]
     assert not list((tmp_path / "ray" / "runs").glob("**/checkpoints/*"))
     assert (tmp_path / "ray" / "runs" / "ladder" / "configs").exists()
+
+
+def test_runs_finished_before_are_published_once_and_not_trained(monkeypatch):
+    trained, published = [], []
+    monkeypatch.setattr(runner.Run, "finished", lambda run: run.seed < 2)
+    monkeypatch.setattr(runner.Run, "train", lambda run: trained.append(run.seed))
+    runner.train_runs(runner.planned_runs("ladder", ["sac"], [0, 1, 2], **_protocol()), jobs=2,
+                      on_finished=lambda run: published.append(run.seed))
+    assert trained == [2] and sorted(published) == [1, 2]  # the two finished ones once, then the one trained
