@@ -182,7 +182,7 @@ CPU_ONE_STEP_TARGETS = {*CPU_EARLIER_STRIDES, "strides-2211", "strides-2211-batc
 #: ``self_predictive=False``, as they were run.
 CPU_WITHOUT_SELF_PREDICTION = {*CPU_ONE_STEP_TARGETS, "strides-2211-n-step-3", "strides-2211-n-step-3-actor-every-2"}
 #: The arms of each experiment that describe the current defaults: its tables and main figure show these first.
-CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "sac"], "ladder": ["robokoop", "sac"],
+CURRENT_ARMS = {"sample_efficiency": ["robokoop", "contrastive", "spr-mlp", "sac"], "ladder": ["robokoop", "sac"],
                 "init_ablation": list(INIT_VARIANTS), "long_budget": ["robokoop"]}
 #: ``long-budget``'s defaults: the default arm's seed 0 to 500k environment steps, evaluated every 50k.
 LONG_BUDGET_DEFAULTS = {"env_steps": 500_000, "eval_every": 50_000, "seeds": [0], "variants": ["robokoop"]}
@@ -263,7 +263,7 @@ def report_commands() -> dict[str, list[str]]:
     """The commands that train and publish exactly the runs of each experiment's table of current arms, as the report
     names them (an ablation of the archive adds ``--variants <its name>``)."""
     experiments = "python zoo_scripts/experiments.py"
-    return {"sample_efficiency": [f"{experiments} sample-efficiency --variants robokoop contrastive --seeds 0 1 2 3 4 --jobs 2",
+    return {"sample_efficiency": [f"{experiments} sample-efficiency --variants robokoop contrastive spr-mlp --seeds 0 1 2 3 4 --jobs 2",
                                   f"{experiments} sample-efficiency --variants sac --seeds 0"],
             "ladder": [f"{experiments} ladder --variants robokoop sac --seeds 0 1 2 --jobs 2"],
             "init_ablation": [f"{experiments} init-ablation --seeds 0 --jobs 2"],
