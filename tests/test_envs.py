@@ -411,3 +411,33 @@ def test_reacher_goal_image_puts_the_fingertip_on_the_target_and_restores_the_ep
         env.goal_image(target=(0.3, 0.0))
     with pytest.raises(ValueError, match="target is for reacher"):
         DMCPixels("cartpole", "swingup", **SMALL).goal_image(target=(0.0, 0.0))
+
+
+def test_reacher_reset_option_moves_the_target_for_frames_state_and_reward():
+    """``reset(options={"target": p})`` keeps the task's random arm start and puts the target on p: the frame, the
+    state observation (dm-control's own ``to_target``) and the reward (dm-control's tolerance of the fingertip's
+    distance) all see the target at p."""
+    from dm_control.utils import rewards
+
+    moved, drawn = DMCPixels("reacher", "easy", **SMALL), DMCPixels("reacher", "easy", **SMALL)
+    frame, _ = moved.reset(seed=5, options={"target": (0.12, -0.08)})
+    drawn_frame, _ = drawn.reset(seed=5)
+    np.testing.assert_array_equal(moved.physics.data.qpos, drawn.physics.data.qpos)  # the arm starts where the task put it
+    np.testing.assert_allclose(moved.physics.named.data.geom_xpos["target", ["x", "y"]], [0.12, -0.08], atol=1e-12)
+    assert not np.allclose(drawn.physics.named.data.geom_xpos["target", ["x", "y"]], [0.12, -0.08], atol=1e-3)
+    np.testing.assert_array_equal(frame, moved.physics.render(48, 48, camera_id=0))  # the frame shows the moved target
+    assert not np.array_equal(frame, drawn_frame)
+    fingertip = moved.physics.named.data.geom_xpos["finger", ["x", "y"]]
+    states = DMCPixels("reacher", "easy", observation="state")
+    state, _ = states.reset(seed=5, options={"target": (0.12, -0.08)})
+    np.testing.assert_allclose(state[2:4], np.array([0.12, -0.08]) - fingertip, atol=1e-6)  # position(2), to_target(2)
+    _, reward, *_ = moved.step(np.zeros(2, dtype=np.float32))
+    radius = moved.physics.named.model.geom_size[["target", "finger"], 0].sum()
+    distance = np.linalg.norm(moved.physics.named.data.geom_xpos["finger", ["x", "y"]] - [0.12, -0.08])
+    assert reward == pytest.approx(float(rewards.tolerance(distance, (0, radius))), abs=1e-9)
+    with pytest.raises(ValueError, match=r"options\['target'\] must be an \(x, y\) pair within the arm's reach"):
+        moved.reset(seed=0, options={"target": (0.3, 0.0)})
+    with pytest.raises(ValueError, match="unknown key"):
+        moved.reset(seed=0, options={"goal": (0.1, 0.0)})
+    with pytest.raises(ValueError, match=r"options\['target'\] is for reacher only"):
+        DMCPixels("cartpole", "swingup", **SMALL).reset(seed=0, options={"target": (0.0, 0.0)})

@@ -556,6 +556,51 @@ def test_retargeting_reports_every_goal_and_arm_and_the_true_state_lqr_reaches_e
     assert report["targets"]["re-targeted / not re-targeted <= 0.25"] == pytest.approx(means["re-targeted"] / means["not re-targeted"])
 
 
+class TrueStateReacher:
+    """Stands in for a trained model on reacher: drives the fingertip to its goal by PD control of the true joint
+    angles (inverse kinematics), the goal being the position whose goal frame it was given, else the target the frames
+    show (the physics' own)."""
+
+    def __init__(self, raw, goals):
+        self.raw, self.goal = raw, None
+        self.positions = {raw.goal_image(target=g).tobytes(): np.asarray(g) for g in goals}
+
+    def set_goal(self, frame):
+        self.goal = None if frame is None else self.positions[np.asarray(frame).tobytes()]
+
+    def predict(self, obs, deterministic=True):
+        physics = self.raw.physics
+        x, y = physics.named.data.geom_xpos["target", ["x", "y"]] if self.goal is None else self.goal
+        upper, lower = physics.named.model.body_pos["hand", "x"], physics.named.model.body_pos["finger", "x"]
+        wrist = np.arccos(np.clip((x * x + y * y - upper**2 - lower**2) / (2 * upper * lower), -1, 1))
+        shoulder = np.arctan2(y, x) - np.arctan2(lower * np.sin(wrist), upper + lower * np.cos(wrist))
+        error = np.array([shoulder, wrist]) - physics.named.data.qpos[["shoulder", "wrist"]]
+        error = (error + np.pi) % (2 * np.pi) - np.pi
+        return np.clip(3 * error - 0.3 * physics.named.data.qvel[["shoulder", "wrist"]], -1, 1)[None].astype(np.float32), None
+
+
+def test_reacher_retargeting_measures_the_fingertip_against_each_goal_in_every_arm():
+    """With a stand-in that goes wherever its goal says: re-targeted and target-on-the-goal end on the goal, the
+    reward registers the moved target, and not re-targeted ends on the episode's own target, which a fresh env drawn
+    from the same start seed places (its distance to the goal is the arm's figure)."""
+    from sb3_robokoop.envs import DMCPixels
+    from zoo_scripts import reacher_retargeting
+
+    goal, start = (0.1, 0.0), 3000
+    env = reacher_retargeting.reacher_env(48, {}, seed=0)
+    raw = env.venv.envs[0].unwrapped
+    result = reacher_retargeting.retarget(TrueStateReacher(raw, [goal]), env, [goal], [start])
+    row = result["goals"][str(goal)]
+    assert row["re-targeted"]["final_distance"] < 0.02 and row["target on the goal"]["final_distance"] < 0.02
+    assert row["re-targeted"]["within_radius"] == 1.0 and row["target on the goal"]["return"] > 900
+    fresh = DMCPixels("reacher", "easy", height=48, width=48)
+    fresh.reset(seed=start)
+    own_target = fresh.physics.named.data.geom_xpos["target", ["x", "y"]]
+    assert row["not re-targeted"]["final_distance"] == pytest.approx(np.linalg.norm(own_target - goal), abs=0.02)
+    assert row["re-targeted"]["to_own_target"] == pytest.approx(np.linalg.norm(own_target - goal), abs=0.02)
+    assert result["not re-targeted to own target"] < 0.02 and result["radius"] == pytest.approx(0.06)
+
+
 def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatch):
     """``sample-efficiency --variants robokoop`` resumes the runs that stand for it instead of starting new ones."""
     monkeypatch.setattr(paths, "RUNS", tmp_path)

@@ -4,6 +4,7 @@ import json
 import re
 import subprocess
 
+import numpy as np
 import pytest
 
 from tests.helpers import ROOT
@@ -55,8 +56,9 @@ def test_documents_keep_their_size_and_hyperparams_has_one_source():
     assert top.resolve() == package.resolve() and (package / "robokoop_cpu.yml").is_file()
 
 
-def _results(experiment: str) -> dict:
-    return json.loads((ROOT / "benchmarks" / f"{experiment}_cartpole-swingup.json").read_text())["results"]
+def _results(experiment: str, task: str = "cartpole-swingup") -> dict:
+    path = ROOT / "benchmarks" / f"{experiment}_{task}.json"
+    return json.loads(path.read_text())["results"] if path.exists() else {}
 
 
 #: The README's arms in backticks and the result-file arm each stands for.
@@ -64,42 +66,45 @@ README_ARMS = {"robokoop": "robokoop", "contrastive": "contrastive", "sac": "sac
                "self_predictive=False": "strides-2211-n-step-3"}
 
 
-def _published(row: str) -> tuple:
-    """A published row's (mean, std) in experiments.py's tables, by the row's method and source cells."""
-    from zoo_scripts import registry
+def _quoted(row: dict | None) -> str:
+    """How the README quotes an arm: mean ± population std over the seeds that reached 100k, and their count."""
+    from zoo_scripts.report_cells import finals
 
-    method, source = row
-    tables = {"its paper": registry.PUBLISHED_100K, "the RoboKoop paper": registry.PAPER_100K}
-    key = f"{method} (its paper)" if source == "its paper" else f"{method} (paper)"
-    return tables[source]["cartpole-swingup"][key]
+    finished = finals(row, 100_000)[0] if row else []
+    if not finished:
+        return "-"
+    return (f"{np.mean(finished):.1f} ± {np.std(finished):.1f} ({len(finished)})" if len(finished) > 1
+            else f"{finished[0]:.1f} (1)")
 
 
 def test_readme_results_agree_with_the_result_files():
-    """Every row of the README's results table against its source: an arm's row quotes its JSON's seed count, mean and
-    population std over seeds, as the report prints them; the random-actions row the random-returns file; a published
-    row the figure experiments.py holds for that paper."""
+    """The README's five-task table against its sources: each arm's cell is its task's result file (the seeds that
+    reached 100k: mean, population std, count; "-" where none has), each published cell the figure experiments.py
+    holds for that paper; the cartpole line beside it quotes its arms' files and the random-returns file."""
+    from zoo_scripts import registry
+
     readme = (ROOT / "README.md").read_text()
-    table = readme[readme.index("## Results at a glance"):].split("\n## ")[0]
-    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in table.splitlines()
-            if line.startswith("| ") and not line.startswith(("| observations", "| ---"))]
-    experiment = {"pixels, CPU profile": "sample_efficiency", "states": "ladder"}
-    checked = 0
-    for observations, arm, seeds, score, source in rows:
-        mean, _, std = score.partition(" ± ")
-        if source == "this package" and arm == "random actions":
-            random = json.loads((ROOT / "benchmarks" / "random_returns.json").read_text())[f"cartpole-swingup/{seeds.split()[0]}"]
-            assert mean == f"{random['mean']:.1f}" and not std
-        elif source == "this package":
-            name = README_ARMS[re.search(r"\(`([^`]+)`\)", arm).group(1)]
-            result = _results(experiment[observations])[name]
-            assert int(seeds) == len(result["seeds"]), arm
-            assert mean == f"{result['final_mean']:.1f}", (observations, arm)
-            assert (std or None) == (f"{result['final_std']:.1f}" if len(result["seeds"]) > 1 else None), (observations, arm)
-        else:
-            published_mean, published_std = _published((arm, source))
-            assert (float(mean), float(std)) == (published_mean, published_std), arm
-        checked += 1
-    assert checked == len(rows) == 10
+    section = readme[readme.index("## Results at a glance"):].split("\n## ")[0]
+    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in section.splitlines()
+            if line.startswith("| ") and not line.startswith(("| task", "| ---"))]
+    assert [row[0] for row in rows] == list(registry.PAPER_100K)
+    for task, robokoop, contrastive, paper, curl, drq in rows:
+        results = _results("sample_efficiency", task)
+        assert robokoop == _quoted(results.get("robokoop")), task
+        assert contrastive == _quoted(results.get("contrastive")), task
+        assert float(paper) == registry.PAPER_100K[task]["RoboKoop (paper)"][0], task
+        assert float(curl) == registry.PAPER_100K[task]["CURL (paper)"][0], task
+        assert float(drq) == registry.PUBLISHED_100K[task]["DrQ (its paper)"][0], task
+    line = section[section.index("On cartpole, beside them"):]
+    pixels, states = " ".join(line.split()).split("from states")
+    quoted = r"\(`([^`]+)`\) ([\d.]+(?: ± [\d.]+)? \(\d+\))"
+    pixel_arms, state_arms = re.findall(quoted, pixels), re.findall(quoted, states)
+    assert [arm for arm, _ in pixel_arms] == ["self_predictive=False", "sac"] and [arm for arm, _ in state_arms] == ["robokoop", "sac"]
+    for experiment, arms in (("sample_efficiency", pixel_arms), ("ladder", state_arms)):
+        for arm, cell in arms:
+            assert cell == _quoted(_results(experiment)[README_ARMS[arm]]), (experiment, arm)
+    random = json.loads((ROOT / "benchmarks" / "random_returns.json").read_text())["cartpole-swingup/10"]
+    assert f"random actions {random['mean']:.1f}" in pixels
 
 
 def test_benchmarks_summary_agrees_with_the_result_files():

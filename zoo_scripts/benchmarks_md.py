@@ -24,6 +24,7 @@ from zoo_scripts.report_sections import (
     make_train_section,
     other_tasks_section,
     probe_section,
+    reacher_retargeting_section,
     retargeting_section,
     robustness_section,
     tasks_figure,
@@ -277,7 +278,8 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
     parts += [current for current, _ in sections]
     parts += [other_tasks_section(), aggregate_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
-              eigenspectrum_section(), robustness_section(), retargeting_section(), OPEN_QUESTIONS]
+              eigenspectrum_section(), robustness_section(), retargeting_section(),
+              reacher_retargeting_section(), OPEN_QUESTIONS]
     page = paths.ROOT / "BENCHMARKS.md" if out is None else out
     page.write_text("\n".join(part for part in parts if part))
     archive = page.parent / ARCHIVE_PAGE

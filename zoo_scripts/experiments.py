@@ -4,6 +4,7 @@
     python zoo_scripts/experiments.py eigenspectrum
     python zoo_scripts/experiments.py init-ablation --seeds 0 1   # one arm: --variants init-learnable-random
     python zoo_scripts/experiments.py robustness --episodes 10
+    python zoo_scripts/experiments.py retargeting --env reacher-easy --seeds 0 1   # goal frames for trained models
     python zoo_scripts/experiments.py ladder --seeds 0 1 2 --threads 1   # states: minutes, the loop to iterate on
     python zoo_scripts/experiments.py long-budget --seeds 0 --threads 1  # the default to 500k env steps, across sessions
     python zoo_scripts/experiments.py summary     # publish the runs finished so far (also after each run)
@@ -53,7 +54,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run as a script: the repository's packages first
 
-from zoo_scripts import model_evaluation, runner
+from zoo_scripts import model_evaluation, reacher_retargeting, runner
 from zoo_scripts.registry import (
     ACTION_REPEAT,
     COMPARED,
@@ -110,6 +111,15 @@ def _positive(text: str) -> int:
     return value
 
 
+def cmd_retargeting(args) -> None:
+    """Goal frames of fingertip positions for the trained reacher models of ``args.seeds`` (``reacher_retargeting``)."""
+    if args.threads is not None and args.threads > 0:
+        import torch as th
+
+        th.set_num_threads(args.threads)
+    reacher_retargeting.retargeting(args.env, args.seeds, args.episodes)
+
+
 def cmd_report(args) -> None:
     from zoo_scripts.benchmarks_md import write_benchmarks_md
 
@@ -119,8 +129,8 @@ def cmd_report(args) -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in ("sample-efficiency", "long-budget", "init-ablation", "ladder", "eigenspectrum", "robustness", "report",
-                 "summary"):
+    for name in ("sample-efficiency", "long-budget", "init-ablation", "ladder", "eigenspectrum", "robustness", "retargeting",
+                 "report", "summary"):
         p = sub.add_parser(name)
         p.add_argument("--env", default="cartpole-swingup", choices=sorted(ACTION_REPEAT))
         p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -131,7 +141,8 @@ def main(argv=None) -> None:
         p.add_argument("--env-steps", type=int, default=100_000, help="budget in environment steps (after action repeat)")
         p.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
         p.add_argument("--eval-episodes", type=int, default=10)
-        p.add_argument("--episodes", type=int, default=10, help="robustness: episodes per perturbation level")
+        p.add_argument("--episodes", type=int, default=4 if name == "retargeting" else 10,
+                       help="robustness: episodes per perturbation level; retargeting: episodes per goal and arm")
         p.add_argument("--models-from", default="sample-efficiency", choices=["sample-efficiency", "long-budget"],
                        help="robustness: the experiment whose final models are evaluated")
         p.add_argument("--threads", type=int, default=None,
@@ -149,6 +160,7 @@ def main(argv=None) -> None:
      "eigenspectrum": lambda args: model_evaluation.eigenspectrum(args.seeds),
      "robustness": lambda args: model_evaluation.robustness(args.env, args.variants, args.seeds, args.episodes,
                                                            args.models_from.replace("-", "_"), args.profile),
+     "retargeting": cmd_retargeting,
      "report": cmd_report,
      "summary": cmd_summary}[args.command](args)
 

@@ -1,5 +1,6 @@
 """The sections of BENCHMARKS.md that read result files other than an experiment's own: compute, latent probe,
-eigenspectrum, robustness, re-targeting, long budget, ``make train``, the other tasks and the aggregate over tasks."""
+eigenspectrum, robustness, re-targeting (point mass and reacher), long budget, ``make train``, the other tasks and
+the aggregate over tasks."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import json
 from pathlib import Path
 
 from zoo_scripts import aggregate, paths
+from zoo_scripts.reacher_retargeting import ARMS as ARMS_RETARGETING
 from zoo_scripts.registry import BENCHMARK_TASK, CURRENT_ARMS, DEFAULT_PROFILES, PUBLISHED_100K
 from zoo_scripts.report_cells import load_result, reached, score, seeds_text
 
@@ -123,6 +125,36 @@ def retargeting_section() -> str:
         f"| trained model, on its training goal | {trained['trained']['final_distance']:.3f} |",
         f"| true-state LQR, on the training goal | {trained['lqr']['final_distance']:.3f} |", "",
         "![re-targeting](benchmarks/retargeting_point_mass.png)", ""])
+
+
+def reacher_retargeting_section() -> str:
+    """Goal frames for the trained reacher models (``experiments.py retargeting``): each arm's final fingertip distance to
+    the goal and the fraction inside the reward's radius, per model and over them."""
+    parts = []
+    for path in sorted(paths.BENCH.glob("retargeting_reacher-*.json")):
+        data = json.loads(path.read_text())
+        models, radius = data["models"], next(iter(data["models"].values()))["radius"]
+        goals = [str(tuple(goal)) for goal in data["goals"]]
+        lines = [f"## New goals at test time: {data['task']} (`python zoo_scripts/experiments.py retargeting --env {data['task']} "
+                 f"--seeds {' '.join(m[4:] for m in models)}`)", "",
+                 f"The final robokoop models of the sample-efficiency runs, frozen, with `set_goal(env.goal_image(target=p))` for "
+                 f"{len(goals)} fingertip goals p, {data['episodes_per_goal']} episodes each from the same starts. The episode's "
+                 "own target stays where the task drew it and shows in the frames (re-targeted); the same starts with the learned "
+                 "goal latent (not re-targeted); the task as trained with its target moved onto p (target on the goal). Final "
+                 f"fingertip distance to p, and in brackets the fraction of episodes ending inside the reward's radius ({radius:.2f}):", "",
+                 "| model | return of its own task | " + " | ".join(ARMS_RETARGETING) + " |",
+                 "| --- | --- |" + " --- |" * len(ARMS_RETARGETING)]
+        for name, model in models.items():
+            cells = [f"{sum(model['goals'][g][arm]['final_distance'] for g in goals) / len(goals):.3f} "
+                     f"({sum(model['goals'][g][arm]['within_radius'] for g in goals) / len(goals):.2f})" for arm in ARMS_RETARGETING]
+            lines.append(f"| {name} | {model['own return']:.0f} | " + " | ".join(cells) + " |")
+        lines.append("| all | | " + " | ".join(f"{data['mean_final_distance'][arm]:.3f} ({data['within_radius'][arm]:.2f})"
+                                                 for arm in ARMS_RETARGETING) + " |")
+        ratio = data["targets"]["re-targeted / not re-targeted <= 0.5"]
+        lines += ["", f"Re-targeted / not re-targeted: {ratio:.2f}x (the target: <= 0.5x).", "",
+                  f"![re-targeting {data['task']}](benchmarks/{path.stem}.png)", ""]
+        parts.append("\n".join(lines))
+    return "\n".join(parts)
 
 
 def long_budget_section() -> str:

@@ -139,12 +139,38 @@ class DMCPixels(gym.Env):
         """Start an episode, as Gymnasium's ``reset``; returns the first frame and the info.
 
         :param seed: seeds the task's random start, as in Gymnasium.
-        :param options: unused; accepted for Gymnasium's interface.
+        :param options: ``{"target": (x, y)}`` on reacher puts this episode's target there instead of where
+            the task drew it (the arm's random start is the task's own); the frames, the state observation
+            and the reward all see the moved target. No other option is accepted.
         """
+        target = self._target_option(options)
         super().reset(seed=seed)
         # shimmy reseeds the task's RandomState from this seed: same seed, same start.
         state, _ = self._env.reset(seed=int(seed)) if seed is not None else self._env.reset()
+        if target is not None:
+            self.physics.named.model.geom_pos["target", ["x", "y"]] = target
+            self.physics.forward()
+            state = self._env._env.task.get_observation(self.physics)
         return self._observe(state), {}
+
+    def _target_option(self, options: dict[str, Any] | None) -> np.ndarray | None:
+        """The ``target`` of ``reset``'s options, checked: reacher only, an (x, y) pair within the arm's reach."""
+        if not options:
+            return None
+        unknown = sorted(set(options) - {"target"})
+        if unknown:
+            raise ValueError(f"options: unknown key(s) {unknown}; the only option is 'target' (reacher)")
+        return self._checked_target(options["target"], "options['target']")
+
+    def _checked_target(self, target, name: str) -> np.ndarray:
+        """Reacher's target position ``(x, y)``, checked to lie within the arm's reach."""
+        if self.domain != "reacher":
+            raise ValueError(f"{name} is for reacher only; {self.domain} has a fixed goal")
+        target = np.asarray(target, dtype=np.float64)
+        reach = self.physics.named.model.body_pos["hand", "x"] + self.physics.named.model.body_pos["finger", "x"]
+        if target.shape != (2,) or not np.isfinite(target).all() or np.linalg.norm(target) > reach:
+            raise ValueError(f"{name} must be an (x, y) pair within the arm's reach ({reach:.2f}), got {np.asarray(target).tolist()!r}")
+        return target
 
     def step(self, action: np.ndarray):
         """Apply ``action`` for ``action_repeat`` physics steps, summing their rewards, as Gymnasium's ``step``.
@@ -217,12 +243,7 @@ class DMCPixels(gym.Env):
         if self.observation == "state":
             return None
         if target is not None:
-            if self.domain != "reacher":
-                raise ValueError(f"target is for reacher's goal image; {self.domain} has a fixed goal (leave target=None)")
-            target = np.asarray(target, dtype=np.float64)
-            reach = self.physics.named.model.body_pos["hand", "x"] + self.physics.named.model.body_pos["finger", "x"]
-            if target.shape != (2,) or not np.isfinite(target).all() or np.linalg.norm(target) > reach:
-                raise ValueError(f"target must be an (x, y) pair within the arm's reach ({reach:.2f}), got {target.tolist()!r}")
+            target = self._checked_target(target, "target")
             target_pos = self.physics.named.model.geom_pos["target"].copy()
             frame = self._render_configuration(lambda: self._place_fingertip(target))
             self.physics.named.model.geom_pos["target"] = target_pos  # the episode's own target
