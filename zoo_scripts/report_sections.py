@@ -47,27 +47,38 @@ def compute_section() -> str:
     return "\n".join(parts)
 
 
+def data_text(result: dict) -> str:
+    """What a probe result was fitted and scored on, as the report says it."""
+    if "random poses" in result.get("data", ""):
+        return f"{result['samples']} {result['data']}"
+    return f"{result['episodes']} episodes of each model's own stochastic policy"
+
+
 def probe_section() -> str:
-    """What the latents hold: the linear probe's held-out R^2 per model (``probe_latent.py --out``)."""
-    path = paths.BENCH / "latent_probe.json"
-    if not path.exists():
-        return ""
-    results = json.loads(path.read_text())
-    names = list(results[0]["r2"][next(iter(results[0]["r2"]))])
-    lines = ["## What the latents hold (`python zoo_scripts/probe_latent.py`)", "",
-             "Held-out R^2 of a ridge regression from each latent to cartpole's state, scored on the second half of "
-             f"{results[0]['episodes']} episodes of each model's own stochastic policy (the first half fits it). "
-             "The LQR is linear in y: it cannot use what y holds only nonlinearly. Untrained z's scores are in the "
-             "JSON.", "",
-             "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
-    for result in results:
-        label = result["label"]  # named on its first row only
-        for latent, scores in result["r2"].items():
-            if latent.endswith("at initialisation"):  # the untrained baseline stays in the JSON
-                continue
-            lines.append(f"| {label} | {latent} | " + " | ".join(f"{scores[n]:.2f}" for n in names) + " |")
-            label = ""
-    return "\n".join(lines) + "\n"
+    """What the latents hold: the linear probe's held-out R^2 per model (``probe_latent.py --out``), a table per task
+    (``latent_probe.json`` for the benchmark task, ``latent_probe_<task>.json`` for the others)."""
+    parts = []
+    for path in sorted(paths.BENCH.glob("latent_probe*.json")):
+        results = json.loads(path.read_text())
+        task = results[0].get("task", BENCHMARK_TASK)
+        names = list(results[0]["r2"][next(iter(results[0]["r2"]))])
+        command = "python zoo_scripts/probe_latent.py" + ("" if task == BENCHMARK_TASK else f" --task {task}")
+        title = "What the latents hold" + ("" if task == BENCHMARK_TASK else f": {task}")
+        lines = [f"## {title} (`{command}`)", "",
+                 f"Held-out R^2 of a ridge regression from each latent to {task}'s state, scored on the second half of "
+                 f"{data_text(results[0])} (the first half fits it). "
+                 "The LQR is linear in y: it cannot use what y holds only nonlinearly. Untrained z's scores are in the "
+                 "JSON.", "",
+                 "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
+        for result in results:
+            label = result["label"]  # named on its first row only
+            for latent, scores in result["r2"].items():
+                if latent.endswith("at initialisation"):  # the untrained baseline stays in the JSON
+                    continue
+                lines.append(f"| {label} | {latent} | " + " | ".join(f"{scores[n]:.2f}" for n in names) + " |")
+                label = ""
+        parts.append("\n".join(lines) + "\n")
+    return "\n".join(parts)
 
 
 _PRECISION_SETTINGS = ("fp32, channels_last off", "fp32, channels_last on", "bf16, channels_last off", "bf16, channels_last on")
