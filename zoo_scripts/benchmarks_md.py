@@ -22,6 +22,7 @@ from zoo_scripts.report_sections import (
     latest_make_train_per_cpu,
     long_budget_section,
     make_train_section,
+    other_ladders_section,
     other_tasks_section,
     probe_section,
     reacher_retargeting_section,
@@ -277,7 +278,8 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     commands = report_commands()
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
     parts += [current for current, _ in sections]
-    parts += [other_tasks_section(), aggregate_section(), long_budget_section(), probe_section(), make_train_section(), compute_section(),
+    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), long_budget_section(), probe_section(),
+              make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(),
               reacher_retargeting_section(), OPEN_QUESTIONS]
     page = paths.ROOT / "BENCHMARKS.md" if out is None else out

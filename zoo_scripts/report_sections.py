@@ -234,7 +234,9 @@ def other_tasks_section() -> str:
         data = json.loads(path.read_text())
         published = ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in {**data["paper"], **data["published"]}.items())
         task = data["task"] if data["profile"] in DEFAULT_PROFILES else f"{data['task']} ({data['profile']} profile)"
-        for arm in (a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]):
+        standing = {run.split("/", 1)[1] for run in data.get("same_run", {}).values()}  # the runs the current arms show
+        current = [a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]]
+        for arm in current + [a for a in data["results"] if a not in current and a not in standing]:
             row = data["results"][arm]
             rows.append(f"| {task} | {arm} | {len(row['seeds'])} | {reached(row, data['env_steps'], ' (running)')} | "
                         f"{score(row, data['env_steps'])} | {row['curve_mean']:.1f} | {published} |")
@@ -247,12 +249,38 @@ def other_tasks_section() -> str:
                if (path.parent / name).exists()]
     panels = paths.BENCH / TASKS_FIGURE
     return "\n".join(["## Other tasks (`python zoo_scripts/experiments.py sample-efficiency --env <task>`)", "",
+                      "The current arms, then any other variant run on the task (`--variants <name>`; the names as on "
+                      "[the archive](docs/benchmarks_archive.md)).", "",
                       "| task | arm | seeds | reached | return at the end | curve mean | published |",
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows,
                       *(["", f"![the paper's tasks](benchmarks/{TASKS_FIGURE})", "",
                          "A panel per task: the mean over seeds with rliable's 95% bootstrap interval where two or more "
                          "seeds reached a point, each seed a thin line."] if panels.exists() else []),
                       "", "Each task's own figure, with its reference lines: " + ", ".join(figures) + "."]) + "\n"
+
+
+def other_ladders_section() -> str:
+    """The state ladder on the tasks beyond the benchmark task (``ladder --env <task>``): each arm's return at the end
+    and curve mean, with its figures."""
+    rows, figures = [], []
+    for path in sorted(paths.BENCH.glob("ladder_*.json")):
+        data = json.loads(path.read_text())
+        if data["task"] == BENCHMARK_TASK:
+            continue
+        standing = {run.split("/", 1)[1] for run in data.get("same_run", {}).values()}
+        for arm, row in data["results"].items():
+            if arm not in standing:
+                rows.append(f"| {data['task']} | {arm} | {len(row['seeds'])} | {reached(row, data['env_steps'], ' (running)')} | "
+                            f"{score(row, data['env_steps'])} | {row['curve_mean']:.1f} |")
+        figures += [f"[{data['task']}{label}](benchmarks/{name})" for label, name in
+                    (("", f"{path.stem}.png"), (" against training time", f"ladder_wall_clock_{data['task']}.png"))
+                    if (path.parent / name).exists()]
+    if not rows:
+        return ""
+    return "\n".join(["## The state ladder on other tasks (`python zoo_scripts/experiments.py ladder --env <task>`)", "",
+                      "RoboKoop `MlpPolicy` and SB3 SAC `MlpPolicy` on the task's states, 100k environment steps.", "",
+                      "| task | arm | seeds | reached | return at the end | curve mean |", "| --- | --- | --- | --- | --- | --- |",
+                      *rows, "", "Figures: " + ", ".join(figures) + "."]) + "\n"
 
 
 #: The figure of the paper's tasks, a panel each, that ``tasks_figure`` writes under benchmarks/.
