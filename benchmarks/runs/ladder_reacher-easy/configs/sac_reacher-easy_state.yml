@@ -1,0 +1,3 @@
+RoboKoop/reacher-easy-state-v0:
+  n_timesteps: 25000
+  policy: MlpPolicy
