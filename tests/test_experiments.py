@@ -812,3 +812,39 @@ def test_the_contrastive_target_is_the_paired_curve_mean_difference_against_its_
     assert next(row for row in targets_section(behind, None).splitlines() if "contrastive-only" in row).endswith("| missed |")
     four = {**pixels, "results": {"robokoop": robokoop, "contrastive": arm([0, 1, 2, 3], 0.0)}}
     assert next(row for row in targets_section(four, None).splitlines() if "contrastive-only" in row).endswith("| not yet 5 seeds |")
+
+
+def test_the_paired_test_of_two_arms_is_the_t_test_of_their_per_seed_differences():
+    """Seed by seed on the seeds both arms ran to the budget: the mean difference of the finals and of the curve means,
+    the standard error of those differences, and the two-sided p of Student's t with n - 1 degrees of freedom,
+    computed here from its formula; the section prints them for each arm it pairs RoboKoop against."""
+    from zoo_scripts.benchmarks_md import paired_tests_section
+
+    steps = [10_000 * k for k in range(1, 11)]
+    rng = np.random.default_rng(1)
+
+    def arm(curves):
+        return {"seeds": list(curves), "curves": list(curves.values()),
+                "final_env_steps": [c["env_steps"][-1] for c in curves.values()]}
+
+    robokoop = arm({seed: {"env_steps": steps, "mean_return": rng.uniform(300, 800, 10).tolist()} for seed in range(4)})
+    spr_mlp = arm({seed: {"env_steps": steps if seed != 2 else steps[:6], "mean_return": rng.uniform(200, 700, 10 if seed != 2 else 6).tolist()}
+                   for seed in (0, 1, 2, 3, 5)})  # seed 2 stopped at 60k, seed 5 has no pair: both left out
+    test = run_statistics.paired_test(robokoop, spr_mlp, 100_000)
+    assert test["seeds"] == [0, 1, 3]
+    for metric, value in (("final", lambda c: c["mean_return"][-1]), ("curve_mean", lambda c: sum(c["mean_return"]) / len(c["mean_return"]))):
+        d = [value(robokoop["curves"][s]) - value(spr_mlp["curves"][i]) for s, i in ((0, 0), (1, 1), (3, 3))]
+        mean = sum(d) / 3
+        error = (sum((x - mean) ** 2 for x in d) / 2) ** 0.5 / 3 ** 0.5
+        assert test[metric]["difference"] == pytest.approx(mean)
+        assert test[metric]["standard_error"] == pytest.approx(error)
+        assert test[metric]["t"] == pytest.approx(mean / error)
+        assert test[metric]["p"] == pytest.approx(2 * stats.t.sf(abs(mean / error), df=2))
+    one = run_statistics.paired_test(robokoop, arm({0: robokoop["curves"][0]}), 100_000)
+    assert one["seeds"] == [0] and one["final"] == {"difference": 0.0, "standard_error": None, "t": None, "p": None}
+    pixels = {"task": "cartpole-swingup", "env_steps": 100_000, "results": {"robokoop": robokoop, "spr-mlp": spr_mlp}}
+    row = next(line for line in paired_tests_section(pixels).splitlines() if line.startswith("| spr-mlp"))
+    final, curve = test["final"], test["curve_mean"]
+    assert row.endswith(f"| 0, 1, 3 | {final['difference']:+.1f} ± {final['standard_error']:.1f} | {final['p']:.2f} | "
+                        f"{curve['difference']:+.1f} ± {curve['standard_error']:.1f} | {curve['p']:.2f} |")
+    assert paired_tests_section({**pixels, "results": {"robokoop": robokoop}}) == ""  # nothing to pair against

@@ -30,7 +30,7 @@ from zoo_scripts.report_sections import (
     robustness_section,
     tasks_figure,
 )
-from zoo_scripts.run_statistics import paired_curve_mean_difference
+from zoo_scripts.run_statistics import paired_curve_mean_difference, paired_test
 
 HEADER = """# Benchmarks
 
@@ -200,6 +200,40 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
     return "\n".join(lines) + "\n", "\n".join(archive) + "\n" if archive else ""
 
 
+#: The arms RoboKoop is paired against, seed by seed, and what each lacks of it.
+PAIRED_ARMS = {"spr-mlp": "the same SPR-form self-prediction through an MLP transition, with the MLP actor",
+               "contrastive": "the contrastive loss alone, with the MLP actor"}
+
+
+def paired_tests_section(pixels: dict | None) -> str:
+    """RoboKoop against the arms without its Koopman dynamics and LQR actor, paired by seed (``paired_test``): does the
+    spectral Koopman model with the LQR actor beat the same self-prediction without them?"""
+
+    if not pixels or "robokoop" not in pixels["results"]:
+        return ""
+    budget = pixels["env_steps"]
+    rows = []
+    for arm, lacks in PAIRED_ARMS.items():
+        if arm not in pixels["results"]:
+            continue
+        test = paired_test(pixels["results"]["robokoop"], pixels["results"][arm], budget)
+        if not test["seeds"]:
+            continue
+        cells = []
+        for metric in ("final", "curve_mean"):
+            row = test[metric]
+            error = "" if row["standard_error"] is None else f" ± {row['standard_error']:.1f}"
+            cells += [f"{row['difference']:+.1f}{error}", "" if row["p"] is None else f"{row['p']:.2f}"]
+        rows.append(f"| {arm} ({lacks}) | {', '.join(map(str, test['seeds']))} | " + " | ".join(cells) + " |")
+    if not rows:
+        return ""
+    return "\n".join([f"## RoboKoop against the same losses without Koopman dynamics: {pixels['task']}", "",
+                      f"Paired by seed over the seeds both arms ran to {budget // 1000}k: robokoop minus the other arm, "
+                      "± the standard error of the per-seed differences, and the two-sided p of scipy's paired t-test.",
+                      "", "| robokoop against | seeds | return at the end | p | curve mean | p |",
+                      "| --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
+
+
 #: The generated page of the ablations and superseded variants, beside BENCHMARKS.md's current results.
 ARCHIVE_PAGE = "docs/benchmarks_archive.md"
 
@@ -277,7 +311,8 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder, long_budget)]
     commands = report_commands()
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
-    parts += [current for current, _ in sections]
+    for name, (current, _) in zip(experiments, sections):
+        parts += [current, paired_tests_section(pixels) if name == "sample_efficiency" else ""]
     parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), long_budget_section(), probe_section(),
               make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(),

@@ -57,3 +57,28 @@ def paired_curve_mean_difference(first: dict, second: dict, budget: int) -> tupl
     return seeds, float(differences.mean()), error
 
 
+
+
+def paired_test(first: dict, second: dict, budget: int) -> dict:
+    """Two arms compared seed by seed on the seeds both ran to ``budget``: for the return at the end (each seed's last
+    evaluation) and the curve mean, the mean of the per-seed differences (first minus second), its standard error and
+    the two-sided p-value of the paired t-test (``scipy.stats.ttest_rel``; the error and p are None below two seeds).
+
+    Pairing by seed removes what a seed's replay and evaluation draws share across arms, which an unpaired test
+    over so few seeds would count as noise."""
+    from scipy import stats
+
+    curves = [finished_curves(row, budget) for row in (first, second)]
+    seeds = sorted(set(curves[0]) & set(curves[1]))
+    out: dict = {"seeds": seeds}
+    for metric, value in (("final", lambda c: c["mean_return"][-1]), ("curve_mean", lambda c: float(np.mean(c["mean_return"])))):
+        a = np.array([value(curves[0][seed]) for seed in seeds])
+        b = np.array([value(curves[1][seed]) for seed in seeds])
+        differences = a - b
+        row = {"difference": float(differences.mean()) if seeds else float("nan"), "standard_error": None, "t": None, "p": None}
+        if len(seeds) > 1:
+            test = stats.ttest_rel(a, b)
+            row.update(standard_error=float(differences.std(ddof=1) / np.sqrt(len(seeds))),
+                       t=float(test.statistic), p=float(test.pvalue))
+        out[metric] = row
+    return out
