@@ -316,6 +316,57 @@ def test_a_resumed_run_joins_the_evaluations_of_its_parts(tmp_path, monkeypatch)
     assert joined["results"][:, 0].tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]  # the later part wins at 3750; _10 after _2
 
 
+def test_a_run_whose_checkpoint_is_gone_starts_again_with_its_earlier_part_set_aside(tmp_path, monkeypatch):
+    """A run folder with an earlier part but no checkpoint (another machine, a fresh clone of a run committed part-way)
+    trains from its first step, and that part's evaluations, logs and provenance move to ``restarted/<k>/``: its
+    evaluations are never joined with the new trajectory's. With its checkpoint there, the run resumes and its parts
+    join; a folder a Ray task sends back sets aside what was there before."""
+    import io
+    import tarfile
+
+    commands = _experiments_without_training(tmp_path, monkeypatch)
+    run = run_results.run_dir("sample_efficiency", "sac", 0, "cartpole-swingup", "cpu")
+
+    def part(k, steps, value):
+        folder = run / "sac" / f"RoboKoop-cartpole-swingup-v0_{k}"
+        folder.mkdir(parents=True)
+        np.savez(folder / "evaluations.npz", timesteps=np.array(steps), results=np.full((len(steps), 2), value))
+
+    part(1, [1250, 2500], 5.0)
+    (run / "tb").mkdir()
+    (run / "tb" / "events.out.tfevents.1").write_bytes(b"old")
+    (run / "train.log").write_text("old part\n")
+    (run / "provenance.json").write_text("[]")
+    runner.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, "cpu", 10_000, 10)
+    assert len(commands) == 1 and run_results.evaluations("sample_efficiency", "sac", 0, "cartpole-swingup", "cpu") is None
+    aside = run / "restarted" / "1"
+    assert sorted(p.name for p in aside.iterdir()) == ["provenance.json", "sac", "tb", "train.log"]
+    assert (aside / "train.log").read_text() == "old part\n" and (run / "train.log").read_text() == ""
+    part(1, [1250], 9.0)  # the new trajectory's first evaluation: the zoo numbers its folder _1 again
+    assert run_results.evaluations("sample_efficiency", "sac", 0, "cartpole-swingup", "cpu")["results"][:, 0].tolist() == [9.0]
+
+    (run / "checkpoints").mkdir()
+    (run / "checkpoints" / "latest.json").write_text("{}")  # resumable: nothing moves, the next part joins
+    runner.train("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, "cpu", 10_000, 10)
+    part(2, [2500], 11.0)
+    assert run_results.evaluations("sample_efficiency", "sac", 0, "cartpole-swingup", "cpu")["results"][:, 0].tolist() == [9.0, 11.0]
+    assert sorted(p.name for p in (run / "restarted").iterdir()) == ["1"]
+
+    sent = tmp_path / "sent"
+    (sent / "sac" / "RoboKoop-cartpole-swingup-v0_1").mkdir(parents=True)
+    np.savez(sent / "sac" / "RoboKoop-cartpole-swingup-v0_1" / "evaluations.npz", timesteps=np.array([12_500]),
+             results=np.full((1, 2), 20.0))
+    archive = io.BytesIO()
+    with tarfile.open(fileobj=archive, mode="w:gz") as files:
+        files.add(sent, arcname=".")
+    runner.unpack_run(runner.Run("sample_efficiency", "sac", "cartpole-swingup", 0, 100_000, "cpu", 10_000, 10), archive.getvalue())
+    joined = run_results.evaluations("sample_efficiency", "sac", 0, "cartpole-swingup", "cpu")
+    assert joined["timesteps"].tolist() == [12_500] and joined["results"][:, 0].tolist() == [20.0]
+    assert sorted(p.name for p in (run / "restarted" / "2" / "sac").iterdir()) == [
+        "RoboKoop-cartpole-swingup-v0_1", "RoboKoop-cartpole-swingup-v0_2"]
+    assert (run / "checkpoints" / "latest.json").exists()
+
+
 def _experiments_without_training(tmp_path, monkeypatch) -> list[list[str]]:
     """experiments.py on ``tmp_path`` with the zoo's training replaced by recording its command line (returned, and
     filled as ``train`` calls it), and the random-action return and the plots stubbed."""

@@ -57,6 +57,28 @@ def start_from_source_checkpoint(experiment: str, variant: str, seed: int, task:
     return True
 
 
+#: Where a run's folder keeps the earlier parts it can no longer continue, one numbered folder each (out of git).
+SET_ASIDE = "restarted"
+
+
+def set_aside_earlier_part(log: Path) -> Path | None:
+    """Move what earlier parts of a run left in its folder (zoo folders, TensorBoard logs, ``train.log``, provenance)
+    into ``<run>/restarted/<k>/``, and return that folder; None where the folder holds nothing of the kind.
+
+    For a run that starts again from its first step: its checkpoint is gone (another machine, a fresh clone of a run
+    committed part-way) or it trained elsewhere from scratch (a Ray task). Left in place, the earlier part's
+    evaluations and training time would be joined with those of the new trajectory as if they were one run's.
+    """
+    earlier = sorted(p for p in log.iterdir() if p.name not in ("checkpoints", SET_ASIDE)) if log.exists() else []
+    if not earlier:
+        return None
+    aside = log / SET_ASIDE / str(len(list((log / SET_ASIDE).glob("*"))) + 1 if (log / SET_ASIDE).exists() else 1)
+    aside.mkdir(parents=True)
+    for path in earlier:
+        shutil.move(path, aside / path.name)
+    return aside
+
+
 def finished(experiment: str, variant: str, seed: int, task: str, profile: str, env_steps: int) -> bool:
     """Whether the run has an evaluation at ``env_steps`` (its budget) or later."""
     done = evaluations(experiment, variant, seed, task, profile)
@@ -78,6 +100,9 @@ def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, p
     algo, config = variant_config(variant, task, profile, experiment_runs(experiment, task, profile) / "configs")
     log = run_dir(experiment, variant, seed, task, profile)
     log.mkdir(parents=True, exist_ok=True)
+    if not (log / "checkpoints" / "latest.json").exists() and (aside := set_aside_earlier_part(log)):
+        print(f"[restart] {experiment}/{variant}/seed{seed} has no checkpoint to resume from: it trains from its first "
+              f"step, and its earlier part is set aside in {paths.shown(aside)}", flush=True)
     if experiment == "long_budget" and start_from_source_checkpoint(experiment, variant, seed, task, profile, agent_steps):
         print(f"[continue] {experiment}/{variant}/seed{seed} from {LONG_BUDGET_SOURCE}'s final checkpoint", flush=True)
     # run from the repository root with relative paths, so the logs and configs the zoo writes name no machine's folders
@@ -238,5 +263,6 @@ def unpack_run(run: Run, archive: bytes) -> None:
     variant_config(run.variant, run.task, run.profile, experiment_runs(run.experiment, run.task, run.profile) / "configs")
     folder = run_dir(run.experiment, run.variant, run.seed, run.task, run.profile)
     folder.mkdir(parents=True, exist_ok=True)
+    set_aside_earlier_part(folder)  # the Ray task trained from its first step: what was here is another trajectory
     with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as files:
         files.extractall(folder, filter="data")
