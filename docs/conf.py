@@ -7,7 +7,7 @@ import sys
 sys.path.insert(0, os.path.abspath(".."))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import sb3_robokoop  # noqa: E402
+import sb3_robokoop
 
 project = "sb3-robokoop"
 author = "the sb3-robokoop developers"

@@ -879,11 +879,13 @@ def test_the_paired_test_of_two_arms_is_the_t_test_of_their_per_seed_differences
                 "final_env_steps": [c["env_steps"][-1] for c in curves.values()]}
 
     robokoop = arm({seed: {"env_steps": steps, "mean_return": rng.uniform(300, 800, 10).tolist()} for seed in range(4)})
-    spr_mlp = arm({seed: {"env_steps": steps if seed != 2 else steps[:6], "mean_return": rng.uniform(200, 700, 10 if seed != 2 else 6).tolist()}
+    spr_mlp = arm({seed: {"env_steps": steps[:6] if seed == 2 else steps,
+                          "mean_return": rng.uniform(200, 700, 6 if seed == 2 else 10).tolist()}
                    for seed in (0, 1, 2, 3, 5)})  # seed 2 stopped at 60k, seed 5 has no pair: both left out
     test = run_statistics.paired_test(robokoop, spr_mlp, 100_000)
     assert test["seeds"] == [0, 1, 3]
-    for metric, value in (("final", lambda c: c["mean_return"][-1]), ("curve_mean", lambda c: sum(c["mean_return"]) / len(c["mean_return"]))):
+    for metric, value in (("final", lambda c: c["mean_return"][-1]),
+                          ("curve_mean", lambda c: sum(c["mean_return"]) / len(c["mean_return"]))):
         d = [value(robokoop["curves"][s]) - value(spr_mlp["curves"][i]) for s, i in ((0, 0), (1, 1), (3, 3))]
         mean = sum(d) / 3
         error = (sum((x - mean) ** 2 for x in d) / 2) ** 0.5 / 3 ** 0.5

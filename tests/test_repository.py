@@ -99,7 +99,8 @@ def test_readme_results_agree_with_the_result_files():
     pixels, states = " ".join(line.split()).split("from states")
     quoted = r"\(`([^`]+)`\) ([\d.]+(?: ± [\d.]+)? \(\d+\))"
     pixel_arms, state_arms = re.findall(quoted, pixels), re.findall(quoted, states)
-    assert [arm for arm, _ in pixel_arms] == ["self_predictive=False", "spr-mlp", "sac"] and [arm for arm, _ in state_arms] == ["robokoop", "sac"]
+    assert [arm for arm, _ in pixel_arms] == ["self_predictive=False", "spr-mlp", "sac"]
+    assert [arm for arm, _ in state_arms] == ["robokoop", "sac"]
     for experiment, arms in (("sample_efficiency", pixel_arms), ("ladder", state_arms)):
         for arm, cell in arms:
             assert cell == _quoted(_results(experiment)[README_ARMS[arm]]), (experiment, arm)
