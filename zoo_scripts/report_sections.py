@@ -224,6 +224,12 @@ def make_train_section() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _standing_runs(data: dict) -> set[str]:
+    """The variants of a result file whose runs stand for a current arm (``same_run``): shown under the arm's name,
+    not again under their own."""
+    return {run.split("/", 1)[1] for run in data.get("same_run", {}).values()}
+
+
 def other_tasks_section() -> str:
     """The current arms on the tasks beyond the benchmark task (``sample-efficiency --env <task>``) and on profiles other
     than the CPU one, one row per task and arm, beside the paper's and the peers' figures at the same budget."""
@@ -234,7 +240,7 @@ def other_tasks_section() -> str:
         data = json.loads(path.read_text())
         published = ", ".join(f"{name} {mean} ± {std}" for name, (mean, std) in {**data["paper"], **data["published"]}.items())
         task = data["task"] if data["profile"] in DEFAULT_PROFILES else f"{data['task']} ({data['profile']} profile)"
-        standing = {run.split("/", 1)[1] for run in data.get("same_run", {}).values()}  # the runs the current arms show
+        standing = _standing_runs(data)
         current = [a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]]
         for arm in current + [a for a in data["results"] if a not in current and a not in standing]:
             row = data["results"][arm]
@@ -267,7 +273,7 @@ def other_ladders_section() -> str:
         data = json.loads(path.read_text())
         if data["task"] == BENCHMARK_TASK:
             continue
-        standing = {run.split("/", 1)[1] for run in data.get("same_run", {}).values()}
+        standing = _standing_runs(data)
         for arm, row in data["results"].items():
             if arm not in standing:
                 rows.append(f"| {data['task']} | {arm} | {len(row['seeds'])} | {reached(row, data['env_steps'], ' (running)')} | "

@@ -46,17 +46,10 @@ def mean_interval(run_scores, reps: int = 1000, seed: int = 0) -> tuple[float, f
 def paired_curve_mean_difference(first: dict, second: dict, budget: int) -> tuple[list[int], float, float | None]:
     """The seeds that both arms ran to ``budget``, the mean over them of the first arm's curve mean minus the
     second's (each curve's mean over its evaluations: the area under it), and the standard error of that mean
-    difference (the sample std of the per-seed differences over sqrt(n); None below two seeds)."""
-    a, b = ({seed: float(np.mean(curve["mean_return"])) for seed, curve in finished_curves(row, budget).items()}
-            for row in (first, second))
-    seeds = sorted(set(a) & set(b))
-    if not seeds:
-        return [], float("nan"), None
-    differences = np.array([a[seed] - b[seed] for seed in seeds])
-    error = float(differences.std(ddof=1) / np.sqrt(len(seeds))) if len(seeds) > 1 else None
-    return seeds, float(differences.mean()), error
-
-
+    difference (the sample std of the per-seed differences over sqrt(n); None below two seeds): the curve-mean part
+    of ``paired_test``."""
+    test = paired_test(first, second, budget)
+    return test["seeds"], test["curve_mean"]["difference"], test["curve_mean"]["standard_error"]
 
 
 def paired_test(first: dict, second: dict, budget: int) -> dict:

@@ -72,7 +72,7 @@ def set_aside_earlier_part(log: Path) -> Path | None:
     earlier = sorted(p for p in log.iterdir() if p.name not in ("checkpoints", SET_ASIDE)) if log.exists() else []
     if not earlier:
         return None
-    aside = log / SET_ASIDE / str(len(list((log / SET_ASIDE).glob("*"))) + 1 if (log / SET_ASIDE).exists() else 1)
+    aside = log / SET_ASIDE / str(len(list((log / SET_ASIDE).glob("*"))) + 1)  # glob of a missing folder: nothing
     aside.mkdir(parents=True)
     for path in earlier:
         shutil.move(path, aside / path.name)
