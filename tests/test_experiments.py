@@ -652,6 +652,45 @@ def test_reacher_retargeting_measures_the_fingertip_against_each_goal_in_every_a
     assert result["not re-targeted to own target"] < 0.02 and result["radius"] == pytest.approx(0.06)
 
 
+def test_reacher_retargeting_keeps_a_model_measured_before_whose_file_is_gone_and_measures_a_retrained_one(tmp_path, monkeypatch):
+    """A seed measured under the same protocol keeps its figures when its model file is not on this machine, and the
+    summary averages it with the seeds measured now; a file that differs from the one measured is measured again, and a
+    seed with neither a model nor a measurement is refused."""
+    from zoo_scripts import reacher_retargeting
+
+    models = {1: tmp_path / "seed1.zip", 2: tmp_path / "seed2.zip"}
+    for path in models.values():
+        path.write_bytes(b"model")
+    monkeypatch.setattr(reacher_retargeting, "final_model", lambda experiment, arm, seed, task, profile: models.get(seed))
+    model = type("Model", (), {"observation_space": np.zeros((9, 8, 8))})()
+    monkeypatch.setattr(reacher_retargeting, "load_trained", lambda arm, path: model)
+    monkeypatch.setattr(reacher_retargeting, "reacher_env", lambda *args: type("Env", (), {"close": lambda self: None})())
+    measured = []
+
+    def retarget(model, env, goals, starts):
+        measured.append(len(measured))
+        distance = 0.1 * len(measured)
+        return {"goals": {str(g): {arm: {"final_distance": distance, "within_radius": 0.0} for arm in reacher_retargeting.ARMS}
+                          for g in goals}}
+
+    monkeypatch.setattr(reacher_retargeting, "retarget", retarget)
+
+    def earlier(distance, path, size):
+        return {"model": path, "bytes": size, "goals": {str(g): {arm: {"final_distance": distance, "within_radius": 0.5}
+                                                              for arm in reacher_retargeting.ARMS} for g in reacher_retargeting.GOALS}}
+
+    previous = {"start_seeds": [3000, 3001], "goals": [list(g) for g in reacher_retargeting.GOALS],
+                "models": {"seed0": earlier(0.4, "gone.zip", 5), "seed2": earlier(0.9, paths.shown(models[2]), 4)}}
+    report = reacher_retargeting.measure("reacher-easy", [0, 1, 2], episodes=2, previous=previous)
+    assert report["models"]["seed0"] == previous["models"]["seed0"]  # its file is gone: kept
+    assert report["models"]["seed1"]["goals"][str(reacher_retargeting.GOALS[0])]["re-targeted"]["final_distance"] == pytest.approx(0.1)
+    assert report["models"]["seed2"]["goals"][str(reacher_retargeting.GOALS[0])]["re-targeted"]["final_distance"] == pytest.approx(0.2)
+    assert len(measured) == 2  # seed 1 (new) and seed 2 (the file measured before had another size)
+    assert report["mean_final_distance"]["re-targeted"] == pytest.approx((0.4 + 0.1 + 0.2) / 3)
+    with pytest.raises(SystemExit, match="seed 3"):
+        reacher_retargeting.measure("reacher-easy", [3], episodes=2, previous=previous)
+
+
 def test_an_arm_that_another_run_stands_for_trains_that_run(tmp_path, monkeypatch):
     """``sample-efficiency --variants robokoop`` resumes the runs that stand for it instead of starting new ones."""
     monkeypatch.setattr(paths, "RUNS", tmp_path)

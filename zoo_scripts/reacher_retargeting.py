@@ -107,7 +107,9 @@ def retarget(model, env, goals, starts: list[int]) -> dict:
 
 def measure(task: str, seeds: list[int], episodes: int, previous: dict | None = None) -> dict:
     """Every arm for the final robokoop model of each of ``seeds``; a model ``previous`` measured under the same protocol
-    (goals, starts, the same model file) keeps its figures, so adding a seed does not measure the others again."""
+    (goals, starts) keeps its figures, so adding a seed does not measure the others again: when its model file is still
+    the one measured, and when the file is not on this machine (trained models stay out of git). A model file that
+    differs from the one measured (the run trained again) is measured again."""
     if task not in REACHER_TASKS:
         raise ValueError(f"re-targeting needs reacher's movable target: task must be one of {REACHER_TASKS}, got {task!r}")
     env_kwargs = run_env_kwargs("robokoop", task, "cpu")
@@ -116,13 +118,15 @@ def measure(task: str, seeds: list[int], episodes: int, previous: dict | None = 
     models = {}
     for seed in seeds:
         path = final_model("sample_efficiency", "robokoop", seed, task, "cpu")
+        kept = previous["models"].get(f"seed{seed}") if same_protocol else None
+        if kept is not None and (path is None or (kept["model"] == paths.shown(path) and kept["bytes"] == path.stat().st_size)):
+            if path is None:
+                print(f"seed {seed}: its model is not on this machine; the figures measured on {kept['model']} stand", flush=True)
+            models[f"seed{seed}"] = kept
+            continue
         if path is None:
             raise SystemExit(f"no finished robokoop model of {task} seed {seed}: train it with `python zoo_scripts/experiments.py "
                              f"sample-efficiency --env {task} --variants robokoop --seeds {seed}`")
-        kept = previous["models"].get(f"seed{seed}") if same_protocol else None
-        if kept is not None and kept["model"] == paths.shown(path) and kept["bytes"] == path.stat().st_size:
-            models[f"seed{seed}"] = kept
-            continue
         model = load_trained("robokoop", path)
         env = reacher_env(model.observation_space.shape[-1], env_kwargs, seed, task)
         models[f"seed{seed}"] = {"model": paths.shown(path), "bytes": path.stat().st_size, **retarget(model, env, GOALS, starts)}
