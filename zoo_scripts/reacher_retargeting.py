@@ -119,14 +119,16 @@ def measure(task: str, seeds: list[int], episodes: int, previous: dict | None = 
     for seed in seeds:
         path = final_model("sample_efficiency", "robokoop", seed, task, "cpu")
         kept = previous["models"].get(f"seed{seed}") if same_protocol else None
-        if kept is not None and (path is None or (kept["model"] == paths.shown(path) and kept["bytes"] == path.stat().st_size)):
-            if path is None:
-                print(f"seed {seed}: its model is not on this machine; the figures measured on {kept['model']} stand", flush=True)
+        if path is None:
+            if kept is None:
+                raise SystemExit(f"no finished robokoop model of {task} seed {seed}: train it with `python zoo_scripts/experiments.py "
+                                 f"sample-efficiency --env {task} --variants robokoop --seeds {seed}`")
+            print(f"seed {seed}: its model is not on this machine; the figures measured on {kept['model']} stand", flush=True)
             models[f"seed{seed}"] = kept
             continue
-        if path is None:
-            raise SystemExit(f"no finished robokoop model of {task} seed {seed}: train it with `python zoo_scripts/experiments.py "
-                             f"sample-efficiency --env {task} --variants robokoop --seeds {seed}`")
+        if kept is not None and kept["model"] == paths.shown(path) and kept["bytes"] == path.stat().st_size:
+            models[f"seed{seed}"] = kept
+            continue
         model = load_trained("robokoop", path)
         env = reacher_env(model.observation_space.shape[-1], env_kwargs, seed, task)
         models[f"seed{seed}"] = {"model": paths.shown(path), "bytes": path.stat().st_size, **retarget(model, env, GOALS, starts)}
