@@ -50,7 +50,8 @@ class AuxiliaryLossCallback(BaseCallback):
 
     def losses(self, policy: Any, latents: th.Tensor, positives: th.Tensor, actions: th.Tensor, targets: th.Tensor,
                mask: th.Tensor, prediction_inputs: th.Tensor | None = None, self_predictive_inputs: th.Tensor | None = None,
-               self_predictive_targets: th.Tensor | None = None) -> dict[str, th.Tensor]:
+               self_predictive_targets: th.Tensor | None = None,
+               self_predictive_start_target: th.Tensor | None = None) -> dict[str, th.Tensor]:
         """The weighted auxiliary losses on shared encodings.
 
         :param latents: query encodings z_t (B, 2n), with gradient.
@@ -65,6 +66,8 @@ class AuxiliaryLossCallback(BaseCallback):
         :param self_predictive_targets: the EMA head's y~_{t+1..t+H} (P, H, 2n): given (with the policy's
             ``self_predictive`` on), the SPR-form loss ``self_predictive_loss`` is added, unweighted (it has an
             Adam of its own, which a weight would only rescale).
+        :param self_predictive_start_target: the EMA head's y~_t (P, 2n), which the loss's ``"change"`` target
+            takes each target's change from.
 
         :param policy: the ``RoboKoopPolicy`` whose contrastive head, dynamics and self-predictive head the losses
             use.
@@ -79,7 +82,9 @@ class AuxiliaryLossCallback(BaseCallback):
             out["prediction_loss"] = self.prediction_coef * (error * mask).sum() / mask.sum().clamp(min=1.0)
         if self_predictive_inputs is not None and policy.self_predictive is not None:
             rollout = policy.actor.dynamics.rollout(self_predictive_inputs.float(), actions)
-            out["self_predictive_loss"] = policy.self_predictive.loss(rollout, self_predictive_targets, mask)
+            out["self_predictive_loss"] = policy.self_predictive.loss(rollout, self_predictive_targets, mask,
+                                                                      start=self_predictive_inputs,
+                                                                      start_target=self_predictive_start_target)
         return out
 
 

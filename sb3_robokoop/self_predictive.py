@@ -21,6 +21,16 @@ The transition stays the spectral Koopman rollout of the actor's latent (paper, 
     y~_{t+k} = target_head(key_trunk(o_{t+k}))                (no gradient)
     L_spr = mean_k [ 2 - 2 cos( c(q(g(y_hat_{t+k}))), c(g~(y~_{t+k})) ) ],   c(x) = x - mean over the batch
 
+With ``target="change"`` each side predicts the latent's change from o_t instead of the latent itself::
+
+    L_spr = mean_k [ 2 - 2 cos( c(q(g(y_hat_{t+k})) - q(g(y_t))), c(g~(y~_{t+k}) - g~(y~_t)) ) ]
+
+with y~_t the EMA head's latent of the key encoder's crop of o_t. What is constant within an episode but
+differs between episodes (reacher's target, a background) is the easiest thing to predict in the latent form,
+and there the loss pulled reacher's encoder toward it (docs/diagnostics.md); in the change form it cancels on
+both sides and earns nothing, so only what moves is to be predicted. ``g``, ``q`` and ``g~`` are affine, so
+their biases cancel in each difference.
+
 L_spr steps the encoder, ``g`` and ``q`` through an Adam of its own (the policy's
 ``self_predictive_optimizer``), so its step is not drowned by the contrastive gradient it would
 otherwise share an Adam with. The dynamics and the actor's head keep their own losses: L_pred's squared
@@ -37,6 +47,8 @@ from torch import nn
 
 #: Width of the projection and predictor (SPR projects to a few hundred units before its cosine).
 PROJECTION_DIM = 256
+#: What the loss predicts: ``"latent"``, y_{t+k} itself (SPR's form); ``"change"``, y_{t+k} - y_t.
+TARGETS = ("latent", "change")
 
 
 class SelfPredictiveHead(nn.Module):
@@ -45,10 +57,14 @@ class SelfPredictiveHead(nn.Module):
     :param head: the actor's latent head (Linear + LayerNorm on the trunk); its EMA copy encodes the targets.
     :param latent_dim: size of the latent the Koopman dynamics roll out (2n).
     :param projection_dim: output size of the projection and the predictor.
+    :param target: one of ``TARGETS``: predict the later latents (``"latent"``) or their change from y_t (``"change"``).
     """
 
-    def __init__(self, head: nn.Module, latent_dim: int, projection_dim: int = PROJECTION_DIM) -> None:
+    def __init__(self, head: nn.Module, latent_dim: int, projection_dim: int = PROJECTION_DIM, target: str = "latent") -> None:
         super().__init__()
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
+        self.target = target
         self.projection = nn.Linear(latent_dim, projection_dim)
         self.predictor = nn.Linear(projection_dim, projection_dim)
         self.target_head = copy.deepcopy(head).requires_grad_(False)
@@ -67,18 +83,30 @@ class SelfPredictiveHead(nn.Module):
         target = [*self.target_head.parameters(), *self.target_projection.parameters()]
         return online, target
 
-    def loss(self, predicted: th.Tensor, target_latents: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    def loss(self, predicted: th.Tensor, target_latents: th.Tensor, mask: th.Tensor, start: th.Tensor | None = None,
+             start_target: th.Tensor | None = None) -> th.Tensor:
         """Masked mean of ``2 - 2 cos`` between predicted and target projections, each centred over the batch per step.
 
         :param predicted: the Koopman rollout y_hat_{t+1..t+H} (P, H, 2n), with gradient.
         :param target_latents: ``target_head`` encodings of o_{t+1..t+H} (P, H, 2n), no gradient.
         :param mask: (P, H), 1 where o_{t+k} lies in the same episode as o_t; a step that only one sample
             reaches is left out.
+        :param start: y_t (P, 2n), the rollout's start with gradient, and
+        :param start_target: ``target_head``'s encoding of o_t (P, 2n), no gradient: what each side's change is
+            taken from with ``target="change"`` (both needed there, unused otherwise).
         """
+        if self.target == "change" and (start is None or start_target is None):
+            raise ValueError("target='change' needs start (y_t) and start_target (the target head's latent of o_t)")
         mask = mask * (mask.sum(dim=0, keepdim=True) >= 2)  # a step with one sample has nothing to centre on
-        online = F.normalize(_centred(self.predictor(self.projection(predicted.float())), mask), dim=-1)
+        online = self.predictor(self.projection(predicted.float()))
+        if self.target == "change":
+            online = online - self.predictor(self.projection(start.float())).unsqueeze(1)
+        online = F.normalize(_centred(online, mask), dim=-1)
         with th.no_grad():
-            target = F.normalize(_centred(self.target_projection(target_latents.float()), mask), dim=-1)
+            target = self.target_projection(target_latents.float())
+            if self.target == "change":
+                target = target - self.target_projection(start_target.float()).unsqueeze(1)
+            target = F.normalize(_centred(target, mask), dim=-1)
         error = 2.0 - 2.0 * (online * target).sum(dim=-1)
         return (error * mask).sum() / mask.sum().clamp(min=1.0)
 

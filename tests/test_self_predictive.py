@@ -44,6 +44,48 @@ def test_loss_is_the_masked_mean_squared_distance_of_unit_projections():
     assert spr.loss(predicted, targets, mask).item() == pytest.approx(expected, rel=1e-4)
 
 
+def test_change_target_compares_each_sides_change_from_the_start():
+    """Against NumPy: with ``target="change"`` the online side is q(g(y_hat_{t+k})) - q(g(y_t)) and the target side
+    g~(y~_{t+k}) - g~(y~_t), each centred per step and normalised; an offset that differs between samples but is
+    the same at every step of a sample (what never moves within an episode) leaves it unchanged, where it moves the
+    latent form's loss."""
+    th.manual_seed(1)
+    head = th.nn.Sequential(th.nn.Linear(10, 6), th.nn.LayerNorm(6))
+    spr = SelfPredictiveHead(head, latent_dim=6, projection_dim=8, target="change")
+    with th.no_grad():
+        spr.target_projection.weight.add_(0.3 * th.randn_like(spr.target_projection.weight))
+    predicted, targets, start, start_target = th.randn(5, 3, 6), th.randn(5, 3, 6), th.randn(5, 6), th.randn(5, 6)
+    mask = th.tensor([[1.0, 1, 1], [1, 1, 1], [1, 1, 0], [1, 0, 0], [1, 1, 0]])
+
+    def linear(layer, x):
+        return x @ layer.weight.detach().numpy().T + layer.bias.detach().numpy()
+
+    keep = mask.numpy()[..., None]
+
+    def unit_centred(x):
+        x = x - (x * keep).sum(0, keepdims=True) / keep.sum(0, keepdims=True)
+        return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+    def project(x):
+        return linear(spr.predictor, linear(spr.projection, x))
+
+    online = unit_centred(project(predicted.numpy()) - project(start.numpy())[:, None])
+    target = unit_centred(linear(spr.target_projection, targets.numpy()) - linear(spr.target_projection, start_target.numpy())[:, None])
+    expected = (((online - target) ** 2).sum(-1) * mask.numpy()).sum() / mask.numpy().sum()
+    assert spr.loss(predicted, targets, mask, start=start, start_target=start_target).item() == pytest.approx(expected, rel=1e-5)
+
+    static = 3.0 * th.randn(5, 1, 6)  # one offset per sample, the same at t and at every t + k
+    moved = spr.loss(predicted + static, targets + static, mask, start=start + static[:, 0], start_target=start_target + static[:, 0])
+    assert moved.item() == pytest.approx(expected, rel=1e-4)
+    spr.target = "latent"
+    assert abs(spr.loss(predicted + static, targets + static, mask).item() - spr.loss(predicted, targets, mask).item()) > 0.05
+    spr.target = "change"
+    with pytest.raises(ValueError, match="needs start"):
+        spr.loss(predicted, targets, mask)
+    with pytest.raises(ValueError, match="target must be one of"):
+        SelfPredictiveHead(head, latent_dim=6, target="delta")
+
+
 def test_gradient_step_trains_encoder_projection_and_predictor_and_moves_targets_by_ema():
     """One gradient step: the SPR loss's Adam holds the encoder, projection and predictor (not the head or the
     dynamics), the encoder's trunk gets its gradient, and the target head and projection follow by
@@ -89,13 +131,15 @@ def _same_optimizer_state(a: dict, b: dict) -> bool:
                for k in a["state"])
 
 
-def test_save_load_keeps_the_loss_modules_and_their_adam_and_the_next_step_matches(tmp_path):
-    """The loss's modules and its whole Adam state survive save/load, and one gradient step of the loaded model on the
-    same batch and random state moves every parameter exactly as the never-saved model's step does."""
-    model = small_model(policy_kwargs=SPR_POLICY)
+@pytest.mark.parametrize("target", ["latent", "change"])
+def test_save_load_keeps_the_loss_modules_and_their_adam_and_the_next_step_matches(tmp_path, target):
+    """The loss's modules, its target and its whole Adam state survive save/load, and one gradient step of the loaded
+    model on the same batch and random state moves every parameter exactly as the never-saved model's step does."""
+    model = small_model(policy_kwargs={**SPR_POLICY, "self_predictive_target": target})
     model.learn(60)
     model.save(tmp_path / "spr.zip")
     loaded = RoboKoop.load(tmp_path / "spr.zip", env=model.env, device="cpu")
+    assert loaded.policy.self_predictive.target == target
     for a, b in zip(model.policy.self_predictive.state_dict().values(), loaded.policy.self_predictive.state_dict().values()):
         assert th.equal(a, b)
     saved, restored = model.policy.self_predictive_optimizer.state_dict(), loaded.policy.self_predictive_optimizer.state_dict()
@@ -159,14 +203,16 @@ def test_self_predictive_head_lets_the_loss_step_the_actors_head_and_the_actor_s
     ({"self_predictive": True, "self_predictive_head": 1}, "self_predictive_head must be True or False"),
     ({"self_predictive": True, "actor_features": "shared"}, "self_predictive=True needs an actor head"),
     ({"self_predictive": True, "encoder_updates": "joint"}, "encoder_updates='per_loss'"),
+    ({"self_predictive_target": "change"}, "self_predictive_target='change' needs self_predictive=True"),
+    ({"self_predictive": True, "self_predictive_target": "delta"}, "self_predictive_target must be one of"),
 ])
 def test_unsupported_settings_are_refused(options, message):
     with pytest.raises(ValueError, match=message):
         small_model(policy_kwargs={**SMALL_POLICY, **options})
 
 
-@pytest.mark.parametrize("n_step", [1, 3])
-def test_the_targets_are_the_target_head_of_the_key_trunk_on_each_later_frame(n_step):
+@pytest.mark.parametrize("n_step,target", [(1, "latent"), (3, "latent"), (1, "change"), (3, "change")])
+def test_the_targets_are_the_target_head_of_the_key_trunk_on_each_later_frame(n_step, target):
     """With crops the size of the frames (no shift), the SPR targets of sample p at step k are
     ``target_head(key_encoder.trunk(o_{t+k+1}))``, computed here from the raw frames, for the one-step and the 3-step
     critic target (whose key rows are laid out differently); moving only ``target_head`` moves them and nothing
@@ -174,7 +220,8 @@ def test_the_targets_are_the_target_head_of_the_key_trunk_on_each_later_frame(n_
     from sb3_robokoop.returns import n_step_returns
 
     frame_size = 32  # LinearPointMass' frames
-    policy = {**SPR_POLICY, "features_extractor_kwargs": {**SPR_POLICY["features_extractor_kwargs"], "crop_size": frame_size}}
+    policy = {**SPR_POLICY, "features_extractor_kwargs": {**SPR_POLICY["features_extractor_kwargs"], "crop_size": frame_size},
+              "self_predictive_target": target}
     model = small_model(policy_kwargs=policy, n_step=n_step)
     model.learn(60)
     batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
@@ -186,6 +233,12 @@ def test_the_targets_are_the_target_head_of_the_key_trunk_on_each_later_frame(n_
     with th.no_grad():
         expected = spr.target_head(key_encoder.trunk(frames[:, 1:].flatten(0, 1))).reshape(n_pred, horizon, -1)
     th.testing.assert_close(encodings.self_predictive_targets, expected, rtol=1e-5, atol=1e-6)
+    if target == "change":  # and o_t's, which each target's change is taken from
+        with th.no_grad():
+            start_target = spr.target_head(key_encoder.trunk(frames[:, 0]))
+        th.testing.assert_close(encodings.self_predictive_start_target, start_target, rtol=1e-5, atol=1e-6)
+    else:
+        assert encodings.self_predictive_start_target is None
 
     inputs = encodings.self_predictive_inputs
     th.testing.assert_close(inputs, head(model.policy.encoder.trunk(frames[:, 0])), rtol=1e-5, atol=1e-6)
@@ -197,5 +250,5 @@ def test_the_targets_are_the_target_head_of_the_key_trunk_on_each_later_frame(n_
     moved = model._encode(batch, returns.bootstrap_index)
     assert not th.allclose(moved.self_predictive_targets, encodings.self_predictive_targets)
     for field in encodings._fields:
-        if field != "self_predictive_targets" and getattr(encodings, field) is not None:
+        if field not in ("self_predictive_targets", "self_predictive_start_target") and getattr(encodings, field) is not None:
             assert th.equal(getattr(moved, field), getattr(encodings, field)), field

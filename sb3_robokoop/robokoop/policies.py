@@ -48,6 +48,7 @@ from sb3_robokoop.augment import multiplicative_noise, random_crop
 from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlpEncoder, latent_head
 from sb3_robokoop.initialisation import WEIGHT_INITS, orthogonal_init_
 from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
+from sb3_robokoop.self_predictive import TARGETS as SELF_PREDICTIVE_TARGETS
 from sb3_robokoop.self_predictive import SelfPredictiveHead
 from sb3_robokoop.transition import MlpTransition
 from sb3_robokoop.validation import check_int
@@ -297,6 +298,19 @@ class RoboKoopCritic(ContinuousCritic):
         return tuple(q_net(qvalue_input).float() for q_net in self.q_networks)
 
 
+def _check_self_predictive_options(self_predictive: bool, head: bool, target: str, actor_features: str,
+                                   encoder_updates: str) -> None:
+    """Refuse SPR-form loss options that need ``self_predictive=True``, and that loss without an actor head or per-loss steps."""
+    if head and not self_predictive:
+        raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
+    if target != "latent" and not self_predictive:
+        raise ValueError(f"self_predictive_target={target!r} needs self_predictive=True (it chooses what that loss predicts)")
+    if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
+        raise ValueError("self_predictive=True needs an actor head (actor_features 'own_head' or 'latent_head') and "
+                         f"encoder_updates='per_loss'; got actor_features={actor_features!r}, "
+                         f"encoder_updates={encoder_updates!r}")
+
+
 class RoboKoopPolicy(SACPolicy):
     """RoboKoop policy (see the module docstring for what trains what).
 
@@ -354,6 +368,9 @@ class RoboKoopPolicy(SACPolicy):
     :param self_predictive_head: let the SPR-form loss step the actor's head too (its Adam then holds the
         head beside the encoder), so that the latent the LQR acts on is itself shaped to be linearly
         predictable; by default the head is the actor loss's alone. Needs ``self_predictive=True``.
+    :param self_predictive_target: what the SPR-form loss predicts: ``"latent"`` (default), the later latents
+        themselves (SPR's form); ``"change"``, their change from the start's latent, in which what never moves
+        within an episode cancels (``sb3_robokoop.self_predictive``). Only with ``self_predictive=True``.
     :param exploration_std: ``"constant"`` (default): a learnable log-std per action dimension;
         ``"latent"``: a linear map of the actor's latent (state-dependent, as CURL's and SB3's actors),
         starting at ``log_std_init`` everywhere.
@@ -414,6 +431,7 @@ class RoboKoopPolicy(SACPolicy):
         prediction_trains_encoder: bool = False,
         self_predictive: bool = False,
         self_predictive_head: bool = False,
+        self_predictive_target: str = "latent",
         exploration_std: str = "constant",
         weight_init: str = "default",
         augmentation_noise: float = 0.01,
@@ -424,6 +442,7 @@ class RoboKoopPolicy(SACPolicy):
                                      ("actor_features", actor_features, ACTOR_FEATURES),
                                      ("encoder_updates", encoder_updates, ENCODER_UPDATES),
                                      ("exploration_std", exploration_std, EXPLORATION_STDS),
+                                     ("self_predictive_target", self_predictive_target, SELF_PREDICTIVE_TARGETS),
                                      ("weight_init", weight_init, WEIGHT_INITS)):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
@@ -441,12 +460,8 @@ class RoboKoopPolicy(SACPolicy):
         if dynamics == "mlp" and controller != "mlp":
             raise ValueError(f"dynamics='mlp' needs controller='mlp': the LQR needs linear dynamics (spectral or dense), "
                              f"got controller={controller!r}")
-        if self_predictive_head and not self_predictive:
-            raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
-        if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
-            raise ValueError("self_predictive=True needs an actor head (actor_features 'own_head' or 'latent_head') and "
-                             f"encoder_updates='per_loss'; got actor_features={actor_features!r}, "
-                             f"encoder_updates={encoder_updates!r}")
+        _check_self_predictive_options(self_predictive, self_predictive_head, self_predictive_target, actor_features,
+                                       encoder_updates)
         if prediction_trains_encoder and actor_features == "shared":
             raise ValueError("prediction_trains_encoder=True needs an actor head (actor_features 'own_head' or 'latent_head'); "
                              "with actor_features='shared' the prediction loss always trains the encoder")
@@ -462,6 +477,7 @@ class RoboKoopPolicy(SACPolicy):
                                     koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
                                     self_predictive=self_predictive, self_predictive_head=self_predictive_head,
+                                    self_predictive_target=self_predictive_target,
                                     exploration_std=exploration_std, weight_init=weight_init,
                                     augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
@@ -536,7 +552,8 @@ class RoboKoopPolicy(SACPolicy):
         self.koopman_optimizer = self.optimizer_class(prediction_groups, lr=opts["koopman_lr"], **optimizer_kwargs)
         self.self_predictive, self.self_predictive_optimizer = None, None
         if opts["self_predictive"]:
-            self.self_predictive = SelfPredictiveHead(self.actor.koopman_head, features_dim).to(self.device)
+            self.self_predictive = SelfPredictiveHead(self.actor.koopman_head, features_dim,
+                                                      target=opts["self_predictive_target"]).to(self.device)
             head_params = list(self.actor.koopman_head.parameters()) if opts["self_predictive_head"] else []
             self.self_predictive_optimizer = self.optimizer_class(
                 encoder_params + head_params + self.self_predictive.trainable_parameters(), lr=encoder_lr, **optimizer_kwargs)

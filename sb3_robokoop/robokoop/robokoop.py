@@ -88,7 +88,8 @@ class Encodings(NamedTuple):
     ``actor_latents``: y_t (B, 2n) for the actor loss, the own head's on the detached trunk, with
     grad to the head (None without one: the actor then takes ``latents`` detached). With the SPR-form loss
     (``self_predictive``): ``self_predictive_inputs`` y_t (P, 2n) through the head with grad into the
-    encoder, and ``self_predictive_targets`` (P, H, 2n), the EMA head's latents of o_{t+1..t+H}. With DrQ's
+    encoder, ``self_predictive_targets`` (P, H, 2n), the EMA head's latents of o_{t+1..t+H}, and with its
+    ``"change"`` target ``self_predictive_start_target`` (P, 2n), the EMA head's latent of o_t. With DrQ's
     averaging, ``next_latents`` and ``next_koopman`` hold K crops of o_{t+n'} (K B rows, crop-major) and
     ``critic_latents`` M crops of o_t (M B rows with grad, ``latents`` its first B). The head is
     run once per step, inside the encodings' one bf16 autocast region (each region casts its
@@ -108,6 +109,7 @@ class Encodings(NamedTuple):
     self_predictive_targets: th.Tensor | None = None
     critic_latents: th.Tensor | None = None
     actor_head_inputs: th.Tensor | None = None
+    self_predictive_start_target: th.Tensor | None = None
 
 
 def _iter_callbacks(callback: BaseCallback):
@@ -531,6 +533,9 @@ class RoboKoop(SAC):
                     if spr is not None:  # only the rows of the P predicted samples: o_{t+1} (one-step) and o_{t+2..}
                         first = n_pred if one_step else 0
                         spr_keys = spr.target_head(th.cat([head_source[:first], head_source[batch_size:]])).float()
+                        # the key crop of o_t, for the change target
+                        spr_start = (spr.target_head((key_latents if on_latent else key_trunk)[:n_pred]).float()
+                                     if spr.target == "change" else None)
         positives = keys[:batch_size]
         next_latents = th.cat([keys[batch_size : 2 * batch_size], extra_next])
         next_koopman = th.cat([koopman_keys[:batch_size], extra_koopman])
@@ -540,7 +545,8 @@ class RoboKoop(SAC):
                              critic_latents=critic_latents)
         spr_targets = self._prediction_targets(spr_keys, n_pred if one_step else 0, n_pred, one_step) if spr is not None else None
         return Encodings(latents, positives, next_latents, targets, actor_latents, next_koopman, prediction_inputs,
-                         start if spr is not None else None, spr_targets, critic_latents, head_input.detach())
+                         start if spr is not None else None, spr_targets, critic_latents, head_input.detach(),
+                         spr_start if spr is not None else None)
 
     @staticmethod
     def _prediction_targets(keys: th.Tensor, first: int, n_pred: int, one_step: bool) -> th.Tensor:
@@ -585,7 +591,8 @@ class RoboKoop(SAC):
                 aux = self.aux_callback.losses(self.policy, latents, encodings.positives, batch.actions[:n_pred], targets,
                                                batch.mask[:n_pred], prediction_inputs=encodings.prediction_inputs,
                                                self_predictive_inputs=encodings.self_predictive_inputs,
-                                               self_predictive_targets=encodings.self_predictive_targets)
+                                               self_predictive_targets=encodings.self_predictive_targets,
+                                               self_predictive_start_target=encodings.self_predictive_start_target)
                 losses.update({f"train/{k}": v for k, v in aux.items()})
             total = sum(losses.values())
             for name, value in losses.items():
