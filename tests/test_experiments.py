@@ -169,6 +169,17 @@ def test_the_ablation_table_names_the_earlier_defaults_each_committed_run_was_tr
     assert checked >= 20 and set(legend) == set("abcdef")
 
 
+def test_an_ablation_panel_title_names_the_earlier_defaults_its_runs_keep():
+    """A figure's panel of a variant run under an earlier default names that default as the committed config has it
+    (reacher's strides-2211-n-step-3 ran without the SPR-form loss); a variant of today's default names only its change."""
+    config = ROOT / "benchmarks" / "runs" / "sample_efficiency_reacher-easy" / "configs" / "strides-2211-n-step-3_reacher-easy_cpu.yml"
+    ran_with = next(iter(yaml.safe_load(config.read_text()).values()))
+    assert eval(ran_with["policy_kwargs"], {"dict": dict}).get("self_predictive", False) is False
+    title = run_results.ablation_title("strides-2211-n-step-3", "cpu", "reacher-easy")
+    assert title == "strides-2211-n-step-3: n_step=3, conv_strides=(2, 2, 1, 1) (earlier default kept: self_predictive=False)"
+    assert run_results.ablation_title("spr-change", "cpu", "reacher-easy") == "spr-change: self_predictive_target='change'"
+
+
 def test_the_cpu_profile_has_a_second_stride_2_convolution_3_step_targets_and_the_spr_form_loss_and_the_paper_profile_none(
         tmp_path):
     entries = {profile: next(iter(yaml.safe_load(registry.variant_config("robokoop", "cartpole-swingup", profile,

@@ -26,6 +26,7 @@ from zoo_scripts.registry import (
     PUBLISHED_100K,
     PUBLISHED_500K,
     SAME_RUN,
+    describe_pins,
     describe_variant,
     env_id,
 )
@@ -251,6 +252,12 @@ def plot_curves(results: dict, reference: dict[str, float], path: Path, title: s
     fig.savefig(path, dpi=110)
 
 
+def ablation_title(variant: str, profile: str, task: str) -> str:
+    """A variant's panel title: its name, its own change and the earlier defaults its runs keep (``describe_pins``)."""
+    title = f"{variant}: {describe_variant(variant, profile, task)}"
+    return f"{title} (earlier default kept: {pins})" if (pins := describe_pins(variant, profile)) else title
+
+
 def plot_ablations(results: dict, baseline: str, task: str, profile: str, path: Path, title: str) -> None:
     """One panel per ablation, each beside ``baseline`` (the default), titled by what the ablation changes."""
     import textwrap
@@ -258,7 +265,7 @@ def plot_ablations(results: dict, baseline: str, task: str, profile: str, path: 
     from sb3_robokoop.plots import panels_figure
 
     curves, bands = curves_and_bands(results)
-    titles = {variant: textwrap.fill(textwrap.shorten(f"{variant}: {describe_variant(variant, profile, task)}", 110), 55)
+    titles = {variant: textwrap.fill(textwrap.shorten(ablation_title(variant, profile, task), 130), 55)
               for variant in curves if variant != baseline}
     fig = panels_figure({titles[v]: {baseline: curves[baseline], v: curves[v]} for v in titles}, "environment steps (thousands)",
                         "evaluation return", f"{title}: each beside {baseline}, mean over seeds, 95% bootstrap CI",
