@@ -114,6 +114,27 @@ def test_each_committed_pixel_run_keeps_the_strides_and_the_td_target_it_was_run
     assert regenerated.get("n_step", 1) == ran_with.get("n_step", 1)  # RoboKoop's n_step defaults to 1
 
 
+@pytest.mark.parametrize("pair", sorted(registry.TASK_SAME_RUN.items()))
+def test_a_run_standing_for_an_arm_on_one_task_has_its_configuration_there(tmp_path, pair):
+    """TASK_SAME_RUN's premise: on its task the arm and the run standing for it train with the same entry."""
+    (_, variant, task), (_, other) = pair
+    entries = [registry.variant_config(v, task, "cpu", tmp_path / v)[1].read_text() for v in (variant, other)]
+    assert entries[0] == entries[1]
+
+
+@pytest.mark.parametrize("committed", sorted(path for path in (ROOT / "benchmarks" / "runs").glob("sample_efficiency_*/configs/*_cpu.yml")
+                                              if path.name.split("_")[0] != "sac"
+                                              and (path.parent.parent / path.name.split("_")[0]).is_dir()),
+                         ids=lambda path: f"{path.parent.parent.name}/{path.name}")
+def test_each_committed_run_of_another_task_regenerates_to_the_config_it_was_run_with(tmp_path, committed):
+    """A variant's config regenerated today for another task is the one its committed runs trained with (read back from
+    that file), the learning rate included where the task's entry set one of its own since (cheetah-run), so a
+    resumed run stays one run and the report describes it as it ran."""
+    variant, task = committed.name.split("_")[0], committed.parent.parent.name.split("sample_efficiency_")[1]
+    regenerated = registry.variant_config(variant, task, "cpu", tmp_path)[1]
+    assert yaml.safe_load(regenerated.read_text()) == yaml.safe_load(committed.read_text())
+
+
 def test_a_variant_run_on_the_current_default_is_described_by_what_it_changes_from_the_profile():
     """The report's change column: a variant without earlier-default pins names only the values that differ from the
     profile's YAML; a variant run under an earlier default keeps its spec whole."""

@@ -185,7 +185,7 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
         for variant in others:
             row = data["results"][variant]
             change = describe_variant(variant, data["profile"], data["task"])
-            if pins := describe_pins(variant, data["profile"]):
+            if pins := describe_pins(variant, data["profile"], data["task"]):
                 change += f" [{pin_marks.setdefault(pins, chr(ord('a') + len(pin_marks)))}]"
             archive.append(f"| {variant} | {change} | {len(row['seeds'])} | {reached(row, budget, note='')} | "
                            f"{score(row, budget)} | {row['curve_mean']:.1f} |")

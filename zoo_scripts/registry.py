@@ -203,7 +203,16 @@ SAME_RUN = {("init_ablation", "init-constant-increasing"): ("sample_efficiency",
             ("sample_efficiency", "robokoop"): ("sample_efficiency", "strides-2211-n-step-3-self-predictive"),
             ("sample_efficiency", "contrastive"): ("sample_efficiency", "contrastive-strides-2211-n-step-3"),
             ("long_budget", "robokoop"): ("long_budget", "strides-2211-n-step-3-self-predictive")}
+#: On a task whose entry in the CPU profile sets a value of its own (cheetah-run's learning rate), the run that stands
+#: for an arm there in place of SAME_RUN's.
+TASK_SAME_RUN = {("sample_efficiency", "robokoop", "cheetah-run"): ("sample_efficiency", "lr-2e-4")}
+#: What a variant's CPU-profile runs on one task were made with before that task's entry set a value of its own.
+TASK_EARLIER_PINS = {("cheetah-run", "strides-2211-n-step-3-self-predictive"): {"hyper": {"learning_rate": 1e-3}}}
 
+
+def same_run(experiment: str, variant: str, task: str) -> tuple[str, str] | None:
+    """The ``(experiment, variant)`` whose runs stand for ``variant`` of ``experiment`` on ``task``, or None."""
+    return TASK_SAME_RUN.get((experiment, variant, task), SAME_RUN.get((experiment, variant)))
 
 
 def variant_spec(variant: str) -> dict:
@@ -211,17 +220,17 @@ def variant_spec(variant: str) -> dict:
     return VARIANT_SPECS.get(variant, {})
 
 
-def earlier_cpu_profile_pins(variant: str, profile: str) -> dict:
-    """The arguments a variant's CPU-profile runs were made with where that profile's default has changed since
-    (``CPU_LATENT_256``, ``CPU_EARLIER_STRIDES``, ``CPU_ONE_STEP_TARGETS``, ``CPU_WITHOUT_SELF_PREDICTION``), as a part
-    of a spec (``features``, ``hyper``, ``policy``) without the arguments the variant sets itself; empty on the other
-    profiles."""
+def earlier_cpu_profile_pins(variant: str, profile: str, task: str = BENCHMARK_TASK) -> dict:
+    """The arguments a variant's CPU-profile runs on ``task`` were made with where that profile's default, or the
+    task's entry, has changed since (``CPU_LATENT_256``, ``CPU_EARLIER_STRIDES``, ``CPU_ONE_STEP_TARGETS``,
+    ``CPU_WITHOUT_SELF_PREDICTION``, ``TASK_EARLIER_PINS``), as a part of a spec (``features``, ``hyper``, ``policy``)
+    without the arguments the variant sets itself; empty on the other profiles."""
     if profile != "cpu":
         return {}
-    spec = variant_spec(variant)
+    spec, on_task = variant_spec(variant), TASK_EARLIER_PINS.get((task, variant), {})
     pins = {"features": {**({"features_dim": 256} if variant in CPU_LATENT_256 else {}),
                          **({"conv_strides": CURL_CONV_STRIDES} if variant in CPU_EARLIER_STRIDES else {})},
-            "hyper": {"n_step": 1} if variant in CPU_ONE_STEP_TARGETS else {},
+            "hyper": {**({"n_step": 1} if variant in CPU_ONE_STEP_TARGETS else {}), **on_task.get("hyper", {})},
             "policy": {"self_predictive": False} if variant in CPU_WITHOUT_SELF_PREDICTION else {}}
     pins = {part: {key: value for key, value in values.items() if key not in spec.get(part, {})}
             for part, values in pins.items()}
@@ -241,7 +250,7 @@ def describe_variant(variant: str, profile: str = "cpu", task: str = "cartpole-s
     if variant in UNNAMED_RUNS:
         return UNNAMED_RUNS[variant]
     spec = variant_spec(variant)
-    if not earlier_cpu_profile_pins(variant, profile):
+    if not earlier_cpu_profile_pins(variant, profile, task):
         entry = load_entry(paths.ROOT / "sb3_robokoop" / "hyperparams" / PROFILES[profile][0], task, profile)
         policy = eval(entry["policy_kwargs"], {"dict": dict})  # the profile's string, as the zoo evaluates it
         profile_values = {"hyper": entry, "policy": policy, "features": policy.get("features_extractor_kwargs", {})}
@@ -256,10 +265,10 @@ def _changed(arguments: dict, profile_arguments: dict) -> dict:
     return {key: value for key, value in arguments.items() if value != profile_arguments.get(key)}
 
 
-def describe_pins(variant: str, profile: str = "cpu") -> str:
-    """The earlier defaults a variant's runs on ``profile`` keep (``earlier_cpu_profile_pins``) as ``key=value``
-    pairs; empty where it was run on the current default."""
-    return ", ".join(f"{key}={value!r}" for values in earlier_cpu_profile_pins(variant, profile).values()
+def describe_pins(variant: str, profile: str = "cpu", task: str = BENCHMARK_TASK) -> str:
+    """The earlier defaults a variant's runs on ``profile`` and ``task`` keep (``earlier_cpu_profile_pins``) as
+    ``key=value`` pairs; empty where it was run on the current default."""
+    return ", ".join(f"{key}={value!r}" for values in earlier_cpu_profile_pins(variant, profile, task).values()
                      for key, value in values.items())
 
 
@@ -304,7 +313,7 @@ def variant_config(variant: str, task: str, profile: str, out_dir: Path) -> tupl
         algo = "robokoop"
         spec = variant_spec(variant)
         spec = {**spec, **{part: {**pins, **spec.get(part, {})}
-                           for part, pins in earlier_cpu_profile_pins(variant, profile).items()}}
+                           for part, pins in earlier_cpu_profile_pins(variant, profile, task).items()}}
         for key, value in spec.get("hyper", {}).items():  # env_kwargs: the variant's keys over the profile's
             entry[key] = {**entry.get(key, {}), **value} if isinstance(value, dict) else value
         if spec.get("policy") or spec.get("features"):

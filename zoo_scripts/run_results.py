@@ -2,7 +2,7 @@
 final model, its diagnostics, and the result file and figures ``summarise`` publishes for an experiment.
 
 A run is ``<runs>/<experiment>[_<task>][_<profile>]/<variant>/seed<k>/`` holding the zoo's log folders; an arm that
-another run stands for (``registry.SAME_RUN``) reads that run.
+another run stands for (``registry.same_run``) reads that run.
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from zoo_scripts.registry import (
     PAPER_REFERENCE,
     PUBLISHED_100K,
     PUBLISHED_500K,
-    SAME_RUN,
     describe_pins,
     describe_variant,
     env_id,
+    same_run,
 )
 from zoo_scripts.run_statistics import iqm_with_interval, mean_interval
 
@@ -73,7 +73,8 @@ def evaluations(experiment: str, variant: str, seed: int, task: str, profile: st
             data = np.load(folder / "evaluations.npz")
             by_step.update({int(t): r for t, r in zip(data["timesteps"], data["results"])})
     if not by_step:
-        return evaluations(*SAME_RUN[experiment, variant], seed, task, profile) if (experiment, variant) in SAME_RUN else None
+        other = same_run(experiment, variant, task)
+        return evaluations(*other, seed, task, profile) if other else None
     steps = sorted(by_step)
     return {"timesteps": np.array(steps), "results": np.stack([by_step[t] for t in steps])}
 
@@ -87,11 +88,11 @@ def continued_from(experiment: str, variant: str, seed: int, task: str, profile:
 
 def final_model(experiment: str, variant: str, seed: int, task: str, profile: str) -> Path | None:
     """The model the run's last part saved when it finished (the zoo names it after its log folder's env); without
-    one, that of the run standing for the arm (``SAME_RUN``), as ``evaluations`` does."""
+    one, that of the run standing for the arm (``same_run``), as ``evaluations`` does."""
     finals = [folder / f"{folder.name.rsplit('_', 1)[0]}.zip" for folder in _zoo_folders(experiment, variant, seed, task, profile)]
     finals = [p for p in finals if p.exists()]
-    if not finals and (experiment, variant) in SAME_RUN:
-        return final_model(*SAME_RUN[experiment, variant], seed, task, profile)
+    if not finals and (other := same_run(experiment, variant, task)):
+        return final_model(*other, seed, task, profile)
     return finals[-1] if finals else None
 
 
@@ -162,7 +163,7 @@ def training_hours(experiment: str, variant: str, seed: int, task: str, profile:
     events."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    run = run_dir(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed, task, profile)
+    run = run_dir(*(same_run(experiment, variant, task) or (experiment, variant)), seed, task, profile)
     steps, elapsed = np.zeros(0), np.zeros(0)
     for events in sorted(run.glob("tb/**/events.out.tfevents.*"), key=lambda p: int(p.parent.name.rsplit("_", 1)[1])):
         accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
@@ -196,7 +197,7 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str, p
             if data is None:
                 continue
             curve = {"env_steps": (data["timesteps"] * repeat).tolist(), "mean_return": data["results"].mean(1).tolist()}
-            source = continued_from(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed, task, profile)
+            source = continued_from(*(same_run(experiment, variant, task) or (experiment, variant)), seed, task, profile)
             if source is not None:  # its points up to there are the run it continues
                 curve["continues_from_env_steps"] = source["agent_steps"] * repeat
             curves.append(curve)
@@ -255,7 +256,7 @@ def plot_curves(results: dict, reference: dict[str, float], path: Path, title: s
 def ablation_title(variant: str, profile: str, task: str) -> str:
     """A variant's panel title: its name, its own change and the earlier defaults its runs keep (``describe_pins``)."""
     title = f"{variant}: {describe_variant(variant, profile, task)}"
-    return f"{title} (earlier default kept: {pins})" if (pins := describe_pins(variant, profile)) else title
+    return f"{title} (earlier default kept: {pins})" if (pins := describe_pins(variant, profile, task)) else title
 
 
 def plot_ablations(results: dict, baseline: str, task: str, profile: str, path: Path, title: str) -> None:
@@ -299,8 +300,8 @@ def summarise(experiment: str, variants: list[str], args) -> None:
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
               "published": {"sample_efficiency": PUBLISHED_100K, "long_budget": PUBLISHED_500K}.get(experiment, {}).get(args.env, {}),
-              "same_run": {variant: "/".join(SAME_RUN[experiment, variant]) for variant in results
-                           if (experiment, variant) in SAME_RUN},
+              "same_run": {variant: "/".join(other) for variant in results
+                           if (other := same_run(experiment, variant, args.env))},
               "random_return": random_action_return(args.env, args.eval_episodes)}
     repeat = ACTION_REPEAT[args.env]
     report["training_hours"] = {

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from zoo_scripts import paths
-from zoo_scripts.registry import ACTION_REPEAT, SAME_RUN, env_id, load_entry, variant_config
+from zoo_scripts.registry import ACTION_REPEAT, env_id, load_entry, same_run, variant_config
 from zoo_scripts.run_results import evaluations, experiment_runs, run_dir
 
 #: The most environment steps between two checkpoints of a run, however far apart its evaluations are: an
@@ -87,11 +87,11 @@ def finished(experiment: str, variant: str, seed: int, task: str, profile: str, 
 
 def train(experiment: str, variant: str, task: str, seed: int, env_steps: int, profile: str, eval_every_env_steps: int,
           eval_episodes: int, threads: int = -1) -> None:
-    """Train one run through the zoo unless it already finished; an arm that another run stands for (``SAME_RUN``)
+    """Train one run through the zoo unless it already finished; an arm that another run stands for (``same_run``)
     trains (or resumes) that run."""
-    if (experiment, variant) in SAME_RUN:
-        print(f"[same run] {experiment}/{variant} is {'/'.join(SAME_RUN[experiment, variant])}")
-        return train(*SAME_RUN[experiment, variant], task, seed, env_steps, profile, eval_every_env_steps, eval_episodes, threads)
+    if other := same_run(experiment, variant, task):
+        print(f"[same run] {experiment}/{variant} is {'/'.join(other)}")
+        return train(*other, task, seed, env_steps, profile, eval_every_env_steps, eval_episodes, threads)
     repeat = ACTION_REPEAT[task]
     agent_steps = env_steps // repeat
     if finished(experiment, variant, seed, task, profile, env_steps):
@@ -172,12 +172,12 @@ class Run:
 
 
 def planned_runs(experiment: str, variants: list[str], seeds: list[int], **protocol) -> list[Run]:
-    """The runs of ``variants`` x ``seeds`` (seed by seed), each arm that another run stands for (``SAME_RUN``) as that
+    """The runs of ``variants`` x ``seeds`` (seed by seed), each arm that another run stands for (``same_run``) as that
     run, and each run once."""
     runs = []
     for seed in seeds:
         for variant in variants:
-            run = Run(*SAME_RUN.get((experiment, variant), (experiment, variant)), seed=seed, **protocol)
+            run = Run(*(same_run(experiment, variant, protocol["task"]) or (experiment, variant)), seed=seed, **protocol)
             if run not in runs:
                 runs.append(run)
     return runs
