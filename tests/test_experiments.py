@@ -198,7 +198,8 @@ def test_an_ablation_panel_title_names_the_earlier_defaults_its_runs_keep():
     assert eval(ran_with["policy_kwargs"], {"dict": dict}).get("self_predictive", False) is False
     title = run_results.ablation_title("strides-2211-n-step-3", "cpu", "reacher-easy")
     assert title == "strides-2211-n-step-3: n_step=3, conv_strides=(2, 2, 1, 1) (earlier default kept: self_predictive=False)"
-    assert run_results.ablation_title("spr-change", "cpu", "reacher-easy") == "spr-change: self_predictive_target='change'"
+    assert run_results.ablation_title("self-predictive-change", "cpu", "reacher-easy") == \
+        "self-predictive-change: self_predictive_target='change'"
 
 
 def test_the_cpu_profile_has_a_second_stride_2_convolution_3_step_targets_and_the_spr_form_loss_and_the_paper_profile_none(

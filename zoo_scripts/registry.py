@@ -150,7 +150,8 @@ SHARED_ABLATIONS = {
     # bf16 autocast on every CPU: what the CPU profile's earlier bf16="auto" ran on a CPU with native bf16
     "bf16": {"hyper": {"bf16": True}},
     # the SPR-form loss predicting each latent's change from o_t, in which what never moves within an episode cancels
-    "spr-change": {"policy": {"self_predictive_target": "change"}},
+    # (self_predictive is on in the CPU profile already; on the state ladder this turns it on)
+    "self-predictive-change": {"policy": {"self_predictive": True, "self_predictive_target": "change"}},
     # CURL's and DrQ's cheetah-run learning rate (1e-3 on their other tasks), for the actor, critic and encoder
     "lr-2e-4": {"hyper": {"learning_rate": 2e-4}},
 }
