@@ -231,8 +231,9 @@ def earlier_cpu_profile_pins(variant: str, profile: str, task: str = BENCHMARK_T
     spec, on_task = variant_spec(variant), TASK_EARLIER_PINS.get((task, variant), {})
     pins = {"features": {**({"features_dim": 256} if variant in CPU_LATENT_256 else {}),
                          **({"conv_strides": CURL_CONV_STRIDES} if variant in CPU_EARLIER_STRIDES else {})},
-            "hyper": {**({"n_step": 1} if variant in CPU_ONE_STEP_TARGETS else {}), **on_task.get("hyper", {})},
+            "hyper": {"n_step": 1} if variant in CPU_ONE_STEP_TARGETS else {},
             "policy": {"self_predictive": False} if variant in CPU_WITHOUT_SELF_PREDICTION else {}}
+    pins = {part: {**values, **on_task.get(part, {})} for part, values in pins.items()}
     pins = {part: {key: value for key, value in values.items() if key not in spec.get(part, {})}
             for part, values in pins.items()}
     return {part: values for part, values in pins.items() if values}
@@ -271,6 +272,12 @@ def describe_pins(variant: str, profile: str = "cpu", task: str = BENCHMARK_TASK
     ``key=value`` pairs; empty where it was run on the current default."""
     return ", ".join(f"{key}={value!r}" for values in earlier_cpu_profile_pins(variant, profile, task).values()
                      for key, value in values.items())
+
+
+def pins_note(variant: str, profile: str = "cpu", task: str = BENCHMARK_TASK) -> str:
+    """``" (earlier default kept: <describe_pins>)"`` after a variant's name or title; empty without pins."""
+    pins = describe_pins(variant, profile, task)
+    return f" (earlier default kept: {pins})" if pins else ""
 
 
 def report_commands() -> dict[str, list[str]]:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from zoo_scripts import aggregate, paths
 from zoo_scripts.reacher_retargeting import ARMS as ARMS_RETARGETING
-from zoo_scripts.registry import BENCHMARK_TASK, CURRENT_ARMS, DEFAULT_PROFILES, PUBLISHED_100K, describe_pins
+from zoo_scripts.registry import BENCHMARK_TASK, CURRENT_ARMS, DEFAULT_PROFILES, PUBLISHED_100K, pins_note
 from zoo_scripts.report_cells import load_result, reached, score, seeds_text
 
 
@@ -245,8 +245,7 @@ def other_tasks_section() -> str:
         current = [a for a in CURRENT_ARMS["sample_efficiency"] if a in data["results"]]
         for arm in current + [a for a in data["results"] if a not in current and a not in standing]:
             row = data["results"][arm]
-            pins = "" if arm in current else describe_pins(arm, data["profile"], data["task"])
-            name = f"{arm} (earlier default kept: {pins})" if pins else arm
+            name = arm if arm in current else arm + pins_note(arm, data["profile"], data["task"])
             rows.append(f"| {task} | {name} | {len(row['seeds'])} | {reached(row, data['env_steps'], ' (running)')} | "
                         f"{score(row, data['env_steps'])} | {row['curve_mean']:.1f} | {published} |")
             published = ""  # once per task

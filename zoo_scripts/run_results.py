@@ -25,9 +25,9 @@ from zoo_scripts.registry import (
     PAPER_REFERENCE,
     PUBLISHED_100K,
     PUBLISHED_500K,
-    describe_pins,
     describe_variant,
     env_id,
+    pins_note,
     same_run,
 )
 from zoo_scripts.run_statistics import iqm_with_interval, mean_interval
@@ -254,9 +254,8 @@ def plot_curves(results: dict, reference: dict[str, float], path: Path, title: s
 
 
 def ablation_title(variant: str, profile: str, task: str) -> str:
-    """A variant's panel title: its name, its own change and the earlier defaults its runs keep (``describe_pins``)."""
-    title = f"{variant}: {describe_variant(variant, profile, task)}"
-    return f"{title} (earlier default kept: {pins})" if (pins := describe_pins(variant, profile, task)) else title
+    """A variant's panel title: its name, its own change and the earlier defaults its runs keep (``pins_note``)."""
+    return f"{variant}: {describe_variant(variant, profile, task)}{pins_note(variant, profile, task)}"
 
 
 def plot_ablations(results: dict, baseline: str, task: str, profile: str, path: Path, title: str) -> None:

@@ -526,7 +526,8 @@ class RoboKoop(SAC):
                 if head is None:
                     koopman_keys, extra_koopman = keys[batch_size:], extra_next
                 else:  # o_{t+n'}, o_{t+1..}, then the extra crops of o_{t+n'}
-                    head_source = (key_latents if on_latent else key_trunk)[batch_size:]
+                    key_source = key_latents if on_latent else key_trunk  # what the head reads: o_t's rows first
+                    head_source = key_source[batch_size:]
                     koopman_keys = head(head_source).float()
                     koopman_keys, extra_koopman = koopman_keys[:n_keys - batch_size], koopman_keys[n_keys - batch_size:]
                     head_source = head_source[:n_keys - batch_size]
@@ -534,8 +535,7 @@ class RoboKoop(SAC):
                         first = n_pred if one_step else 0
                         spr_keys = spr.target_head(th.cat([head_source[:first], head_source[batch_size:]])).float()
                         # the key crop of o_t, for the change target
-                        spr_start = (spr.target_head((key_latents if on_latent else key_trunk)[:n_pred]).float()
-                                     if spr.target == "change" else None)
+                        spr_start = spr.target_head(key_source[:n_pred]).float() if spr.target == "change" else None
         positives = keys[:batch_size]
         next_latents = th.cat([keys[batch_size : 2 * batch_size], extra_next])
         next_koopman = th.cat([koopman_keys[:batch_size], extra_koopman])
