@@ -56,6 +56,35 @@ def test_documents_keep_their_size_and_hyperparams_has_one_source():
     assert top.resolve() == package.resolve() and (package / "robokoop_cpu.yml").is_file()
 
 
+def _duplicate_keys(text: str) -> list[str]:
+    """Keys written twice in one mapping of a YAML text: PyYAML keeps the last silently, so a reader sees one value
+    and the loader uses another. A merge key (``<<``) is not a duplicate: an entry's own keys override the merged ones."""
+    import yaml
+
+    found = []
+
+    def walk(node):
+        if isinstance(node, yaml.MappingNode):
+            keys = [key.value for key, _ in node.value if key.value != "<<"]
+            found.extend(sorted({key for key in keys if keys.count(key) > 1}))
+            for _, value in node.value:
+                walk(value)
+        elif isinstance(node, yaml.SequenceNode):
+            for value in node.value:
+                walk(value)
+
+    for document in yaml.compose_all(text, Loader=yaml.SafeLoader):
+        walk(document)
+    return found
+
+
+def test_no_hyperparameter_file_sets_a_key_twice():
+    assert _duplicate_keys("a: &x {b: 1}\nc:\n  <<: *x\n  b: 2\n  d: 3\n") == []
+    assert _duplicate_keys("c:\n  b: 2\n  b: 3\n") == ["b"]
+    for path in sorted((ROOT / "sb3_robokoop" / "hyperparams").glob("*.yml")):
+        assert _duplicate_keys(path.read_text()) == [], path.name
+
+
 def _results(experiment: str, task: str = "cartpole-swingup") -> dict:
     path = ROOT / "benchmarks" / f"{experiment}_{task}.json"
     return json.loads(path.read_text())["results"] if path.exists() else {}

@@ -52,7 +52,6 @@ RoboKoop/cheetah-run-v0:
   <<: *cpu
   n_timesteps: 25000
   learning_rate: !!float 2e-4  # CURL's and DrQ's cheetah-run rate (1e-3 elsewhere); measured: docs/choices.md
-  learning_rate: !!float 2e-4  # CURL's and DrQ's cheetah-run rate (1e-3 elsewhere); measured: docs/choices.md
 
 RoboKoop/LinearPointMass-v0:
   <<: *cpu
