@@ -194,8 +194,9 @@ LONG_BUDGET_DEFAULTS = {"env_steps": 500_000, "eval_every": 50_000, "seeds": [0]
 #: The few ablations drawn beside the default in each experiment's second figure.
 ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", "self-predictive", "strides-2211-batch-128",
                                          "strides-2211-n-step-3", "strides-2211-n-step-3-drq-k2-m2",
-                                         "strides-2211-n-step-3-84px-batch-128"],
-                    "ladder": ["robokoop", "self-predictive", "self-predictive-head", "drq-k2", "prediction-to-encoder"],
+                                         "strides-2211-n-step-3-84px-batch-128", "self-predictive-change"],
+                    "ladder": ["robokoop", "self-predictive", "self-predictive-head", "drq-k2", "prediction-to-encoder",
+                               "self-predictive-change"],
                     "long_budget": ["robokoop", "bf16", "strides-2211-n-step-3"]}
 #: Runs that are the same configuration as another (RoboKoop's default initialisation is constant mu,
 #: increasing omega): the same seed gives the same run on CPU, so the other one's results are reused.
