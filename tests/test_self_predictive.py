@@ -197,6 +197,37 @@ def test_self_predictive_head_lets_the_loss_step_the_actors_head_and_the_actor_s
     assert model._n_updates > 20
 
 
+@pytest.mark.parametrize("scale", [0.25, 0.0])
+def test_encoder_lr_scale_shrinks_the_losss_encoder_step_and_not_its_heads(tmp_path, scale):
+    """With ``self_predictive_encoder_lr_scale`` s, the loss's first Adam step moves every encoder parameter by
+    s * lr * g / (|g| + eps) and every projection and predictor parameter by lr * g / (|g| + eps), for g the gradient
+    of L_spr alone (Adam's first step by hand); the scale survives save/load."""
+    lr = 1e-3
+    model = small_model(learning_starts=40, learning_rate=lr,
+                        policy_kwargs={**SPR_POLICY, "self_predictive_encoder_lr_scale": scale})
+    model.learn(40)
+    policy = model.policy
+    encoder, heads = list(policy.encoder.parameters()), policy.self_predictive.trainable_parameters()
+    batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
+    encodings = model._encode(batch)
+    loss = model.aux_callback.losses(policy, encodings.latents, encodings.positives, batch.actions[:4], encodings.targets,
+                                     batch.mask[:4], self_predictive_inputs=encodings.self_predictive_inputs,
+                                     self_predictive_targets=encodings.self_predictive_targets)["self_predictive_loss"]
+    grads = th.autograd.grad(loss, encoder + heads, retain_graph=True, allow_unused=True)  # the critic head: unused
+    grads = [th.zeros_like(p) if g is None else g for p, g in zip(encoder + heads, grads, strict=True)]
+    assert float(max(g.abs().max() for g in grads[:len(encoder)])) > 0
+    before = [p.detach().clone() for p in encoder + heads]
+    eps = policy.self_predictive_optimizer.defaults["eps"]
+    # the critic's Adam sees a zero gradient, so its first step leaves the encoder where it is
+    model._step_per_loss({"train/self_predictive_loss": loss, "train/critic_loss": 0.0 * encodings.latents.sum()})
+    steps = [scale * lr] * len(encoder) + [lr] * len(heads)
+    for p, p0, g, step in zip(encoder + heads, before, grads, steps, strict=True):
+        th.testing.assert_close(p.detach(), p0 - step * g / (g.abs() + eps), rtol=0, atol=1e-6)
+    model.save(tmp_path / "scaled.zip")
+    loaded = RoboKoop.load(tmp_path / "scaled.zip", env=model.env, device="cpu")
+    assert [group["lr"] for group in loaded.policy.self_predictive_optimizer.param_groups] == [scale * lr, lr]
+
+
 @pytest.mark.parametrize("options,message", [
     ({"self_predictive": "yes"}, "self_predictive must be True or False"),
     ({"self_predictive_head": True}, "self_predictive_head=True needs self_predictive=True"),
@@ -205,6 +236,9 @@ def test_self_predictive_head_lets_the_loss_step_the_actors_head_and_the_actor_s
     ({"self_predictive": True, "encoder_updates": "joint"}, "encoder_updates='per_loss'"),
     ({"self_predictive_target": "change"}, "self_predictive_target='change' needs self_predictive=True"),
     ({"self_predictive": True, "self_predictive_target": "delta"}, "self_predictive_target must be one of"),
+    ({"self_predictive_encoder_lr_scale": 0.5}, "self_predictive_encoder_lr_scale=0.5 needs self_predictive=True"),
+    ({"self_predictive": True, "self_predictive_encoder_lr_scale": -0.1}, "self_predictive_encoder_lr_scale must be a finite"),
+    ({"self_predictive": True, "self_predictive_encoder_lr_scale": "0.5"}, "self_predictive_encoder_lr_scale must be a finite"),
 ])
 def test_unsupported_settings_are_refused(options, message):
     with pytest.raises(ValueError, match=message):

@@ -298,9 +298,15 @@ class RoboKoopCritic(ContinuousCritic):
         return tuple(q_net(qvalue_input).float() for q_net in self.q_networks)
 
 
-def _check_self_predictive_options(self_predictive: bool, head: bool, target: str, actor_features: str,
-                                   encoder_updates: str) -> None:
+def _check_self_predictive_options(self_predictive: bool, head: bool, target: str, encoder_lr_scale: float,
+                                   actor_features: str, encoder_updates: str) -> None:
     """Refuse SPR-form loss options that need ``self_predictive=True``, and that loss without an actor head or per-loss steps."""
+    if (isinstance(encoder_lr_scale, bool) or not isinstance(encoder_lr_scale, (int, float))
+            or not np.isfinite(encoder_lr_scale) or encoder_lr_scale < 0):
+        raise ValueError(f"self_predictive_encoder_lr_scale must be a finite number >= 0, got {encoder_lr_scale!r}")
+    if encoder_lr_scale != 1.0 and not self_predictive:
+        raise ValueError(f"self_predictive_encoder_lr_scale={encoder_lr_scale!r} needs self_predictive=True (it sets how far "
+                         "that loss steps the encoder)")
     if head and not self_predictive:
         raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
     if target != "latent" and not self_predictive:
@@ -371,6 +377,11 @@ class RoboKoopPolicy(SACPolicy):
     :param self_predictive_target: what the SPR-form loss predicts: ``"latent"`` (default), the later latents
         themselves (SPR's form); ``"change"``, their change from the start's latent, in which what never moves
         within an episode cancels (``sb3_robokoop.self_predictive``). Only with ``self_predictive=True``.
+    :param self_predictive_encoder_lr_scale: the SPR-form loss's learning rate for the encoder (and the actor's
+        head with ``self_predictive_head``) as a fraction of ``encoder_lr``; its projection and predictor keep
+        ``encoder_lr``. Each per-loss Adam takes a step of about its learning rate whatever its loss's scale, so
+        this, not a loss coefficient, sets how far that loss moves the encoder beside the critic's and the
+        contrastive loss's steps. 0: the loss trains its own heads only. Default 1.0; only with ``self_predictive=True``.
     :param exploration_std: ``"constant"`` (default): a learnable log-std per action dimension;
         ``"latent"``: a linear map of the actor's latent (state-dependent, as CURL's and SB3's actors),
         starting at ``log_std_init`` everywhere.
@@ -432,6 +443,7 @@ class RoboKoopPolicy(SACPolicy):
         self_predictive: bool = False,
         self_predictive_head: bool = False,
         self_predictive_target: str = "latent",
+        self_predictive_encoder_lr_scale: float = 1.0,
         exploration_std: str = "constant",
         weight_init: str = "default",
         augmentation_noise: float = 0.01,
@@ -460,8 +472,8 @@ class RoboKoopPolicy(SACPolicy):
         if dynamics == "mlp" and controller != "mlp":
             raise ValueError(f"dynamics='mlp' needs controller='mlp': the LQR needs linear dynamics (spectral or dense), "
                              f"got controller={controller!r}")
-        _check_self_predictive_options(self_predictive, self_predictive_head, self_predictive_target, actor_features,
-                                       encoder_updates)
+        _check_self_predictive_options(self_predictive, self_predictive_head, self_predictive_target,
+                                       self_predictive_encoder_lr_scale, actor_features, encoder_updates)
         if prediction_trains_encoder and actor_features == "shared":
             raise ValueError("prediction_trains_encoder=True needs an actor head (actor_features 'own_head' or 'latent_head'); "
                              "with actor_features='shared' the prediction loss always trains the encoder")
@@ -478,6 +490,7 @@ class RoboKoopPolicy(SACPolicy):
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
                                     self_predictive=self_predictive, self_predictive_head=self_predictive_head,
                                     self_predictive_target=self_predictive_target,
+                                    self_predictive_encoder_lr_scale=self_predictive_encoder_lr_scale,
                                     exploration_std=exploration_std, weight_init=weight_init,
                                     augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
@@ -555,8 +568,12 @@ class RoboKoopPolicy(SACPolicy):
             self.self_predictive = SelfPredictiveHead(self.actor.koopman_head, features_dim,
                                                       target=opts["self_predictive_target"]).to(self.device)
             head_params = list(self.actor.koopman_head.parameters()) if opts["self_predictive_head"] else []
-            self.self_predictive_optimizer = self.optimizer_class(
-                encoder_params + head_params + self.self_predictive.trainable_parameters(), lr=encoder_lr, **optimizer_kwargs)
+            scale = opts["self_predictive_encoder_lr_scale"]
+            # one group at the full step, as every zip saved before the scale existed holds
+            groups = ([{"params": encoder_params + head_params + self.self_predictive.trainable_parameters()}] if scale == 1.0
+                      else [{"params": encoder_params + head_params, "lr": encoder_lr * scale},
+                            {"params": self.self_predictive.trainable_parameters()}])
+            self.self_predictive_optimizer = self.optimizer_class(groups, lr=encoder_lr, **optimizer_kwargs)
 
     def _make_actor_head(self, actor_features: str) -> nn.Module | None:
         """The actor's own head (``actor_head_arch``'s hidden layers, Linear + LayerNorm): on the trunk
