@@ -985,3 +985,15 @@ def test_probe_section_shows_every_probed_variable_and_a_dash_where_a_model_was_
     lines = report_sections.probe_section().splitlines()
     assert "| model | latent | target x | sin target - shoulder |" in lines
     assert "| old | z (encoder) | 0.91 | - |" in lines and "| new | z (encoder) | 0.50 | 0.25 |" in lines
+
+
+def test_probe_section_names_a_budget_every_model_shares_once_and_keeps_differing_ones_in_the_labels(tmp_path, monkeypatch):
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    row = {"task": "reacher-easy", "model": "a.zip", "samples": 10, "data": "random poses", "r2": {"z (encoder)": {"target x": 0.9}}}
+    probes = tmp_path / "latent_probe_reacher-easy.json"
+    probes.write_text(json.dumps([{**row, "label": "a seed 0, 100k env steps"}, {**row, "label": "b seed 1, 100k env steps"}]))
+    text = report_sections.probe_section()
+    assert "each model at 100k env steps." in text and "| a seed 0 | z (encoder) | 0.90 |" in text.splitlines()
+    probes.write_text(json.dumps([{**row, "label": "a seed 0, 100k env steps"}, {**row, "label": "b seed 1, 50k env steps"}]))
+    lines = report_sections.probe_section().splitlines()
+    assert "| a seed 0, 100k env steps | z (encoder) | 0.90 |" in lines and "| b seed 1, 50k env steps | z (encoder) | 0.90 |" in lines

@@ -62,16 +62,18 @@ def probe_section() -> str:
         results = json.loads(path.read_text())
         task = results[0].get("task", BENCHMARK_TASK)
         names = list(dict.fromkeys(name for result in results for scores in result["r2"].values() for name in scores))
+        budgets = {result["label"].rpartition(", ")[2] for result in results}
+        budget = budgets.pop() if len(budgets) == 1 and all(", " in result["label"] for result in results) else None
         command = "python zoo_scripts/probe_latent.py" + ("" if task == BENCHMARK_TASK else f" --task {task}")
         title = "What the latents hold" + ("" if task == BENCHMARK_TASK else f": {task}")
         lines = [f"## {title} (`{command}`)", "",
                  f"Held-out R^2 of a ridge regression from each latent to {task}'s state, scored on the second half of "
-                 f"{data_text(results[0])} (the first half fits it). "
+                 f"{data_text(results[0])} (the first half fits it)" + (f", each model at {budget}. " if budget else ". ") +
                  "The LQR is linear in y: it cannot use what y holds only nonlinearly. Untrained z's scores are in the "
                  "JSON.", "",
                  "| model | latent | " + " | ".join(names) + " |", "| --- | --- |" + " --- |" * len(names)]
         for result in results:
-            label = result["label"]  # named on its first row only
+            label = result["label"].removesuffix(f", {budget}") if budget else result["label"]  # on its first row only
             for latent, scores in result["r2"].items():
                 if latent.endswith("at initialisation"):  # the untrained baseline stays in the JSON
                     continue
