@@ -997,3 +997,19 @@ def test_probe_section_names_a_budget_every_model_shares_once_and_keeps_differin
     probes.write_text(json.dumps([{**row, "label": "a seed 0, 100k env steps"}, {**row, "label": "b seed 1, 50k env steps"}]))
     lines = report_sections.probe_section().splitlines()
     assert "| a seed 0, 100k env steps | z (encoder) | 0.90 |" in lines and "| b seed 1, 50k env steps | z (encoder) | 0.90 |" in lines
+
+
+def test_benchmarks_md_links_each_tasks_probe_table_on_the_archive_page(tmp_path, monkeypatch):
+    from zoo_scripts.benchmarks_md import _anchor, probes_pointer
+
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    row = {"model": "a.zip", "label": "a", "samples": 10, "data": "random poses", "r2": {"z (encoder)": {"target x": 0.9}}}
+    (tmp_path / "latent_probe.json").write_text(json.dumps([{**row, "task": "cartpole-swingup"}]))
+    (tmp_path / "latent_probe_reacher-easy.json").write_text(json.dumps([{**row, "task": "reacher-easy"}]))
+    probes = report_sections.probe_section()
+    headings = [line for line in probes.splitlines() if line.startswith("## ")]
+    pointer = probes_pointer(probes)
+    assert len(headings) == 2 and "| a | z (encoder) | 0.90 |" not in pointer
+    for task, heading in zip(["cartpole-swingup", "reacher-easy"], headings, strict=True):
+        assert f"[{task}](docs/benchmarks_archive.md#{_anchor(heading)})" in pointer
+    assert probes_pointer("") == ""

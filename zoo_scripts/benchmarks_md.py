@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from zoo_scripts import paths
-from zoo_scripts.registry import CURRENT_ARMS, describe_pins, describe_variant, report_commands
+from zoo_scripts.registry import BENCHMARK_TASK, CURRENT_ARMS, describe_pins, describe_variant, report_commands
 from zoo_scripts.report_cells import git_last_commit, iqm_cell, load_result, reached, score
 from zoo_scripts.report_sections import (
     aggregate_section,
@@ -300,6 +300,18 @@ def targets_section(pixels: dict | None, ladder: dict | None, long_budget: dict 
     return "\n".join(lines) + "\n"
 
 
+def probes_pointer(probes: str) -> str:
+    """BENCHMARKS.md's line for the latent probes, whose tables (a diagnosis of the runs, not a result) are on the
+    archive page: a link to each task's table."""
+    titles = [line.removeprefix("## ") for line in probes.splitlines() if line.startswith("## ")]
+    if not titles:
+        return ""
+    tasks = [title.split(" (")[0].partition(": ")[2] or BENCHMARK_TASK for title in titles]
+    links = ", ".join(f"[{task}]({ARCHIVE_PAGE}#{_anchor(title)})" for task, title in zip(tasks, titles, strict=True))
+    return ("## What the latents hold (`python zoo_scripts/probe_latent.py`)\n\nThe held-out R^2 of a linear probe from "
+            f"each model's latents to the task's state, on the archive page: {links}.\n")
+
+
 def write_benchmarks_md(out: Path | None = None) -> None:
     """Build the page from the committed result files and write it to ``out`` (default: the repository's BENCHMARKS.md),
     and the archive page of ablations to ``ARCHIVE_PAGE`` beside it."""
@@ -313,7 +325,8 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
     for name, (current, _) in zip(experiments, sections):
         parts += [current, paired_tests_section(pixels) if name == "sample_efficiency" else ""]
-    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), long_budget_section(), probe_section(),
+    probes = probe_section()
+    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), long_budget_section(), probes_pointer(probes),
               make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(),
               reacher_retargeting_section(), OPEN_QUESTIONS]
@@ -321,7 +334,7 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     page.write_text("\n".join(part for part in parts if part))
     archive = page.parent / ARCHIVE_PAGE
     archive.parent.mkdir(parents=True, exist_ok=True)
-    archive.write_text("\n".join([ARCHIVE_HEADER, *(part for _, part in sections if part),
+    archive.write_text("\n".join([ARCHIVE_HEADER, *(part for _, part in sections if part), *([probes] if probes else []),
                                   provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]))
 
 
