@@ -15,12 +15,11 @@ import os
 import pickle
 from typing import Any
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_robokoop.training_state import capture_training_state, restore_training_state
-from sb3_robokoop.validation import check_int
+from sb3_robokoop.validation import check_int, check_non_negative
 
 
 class AuxiliaryLossCallback(BaseCallback):
@@ -35,11 +34,8 @@ class AuxiliaryLossCallback(BaseCallback):
 
     def __init__(self, contrastive_coef: float = 1.0, prediction_coef: float | None = None, verbose: int = 0) -> None:
         super().__init__(verbose)
-        for name, value in (("contrastive_coef", contrastive_coef), ("prediction_coef", prediction_coef)):
-            if value is not None and not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.contrastive_coef = contrastive_coef
-        self.prediction_coef = prediction_coef
+        self.contrastive_coef = check_non_negative("contrastive_coef", contrastive_coef)
+        self.prediction_coef = None if prediction_coef is None else check_non_negative("prediction_coef", prediction_coef)
 
     def _init_callback(self) -> None:
         if self.prediction_coef is None:

@@ -508,6 +508,9 @@ def test_foreign_zip_is_refused(tmp_path):
 def test_bad_hyperparameters_name_themselves():
     for kwargs, match in [(dict(koopman_horizon=0), "koopman_horizon"), (dict(encoder_tau=2.0), "encoder_tau"),
                           (dict(koopman_coef=-1.0), "koopman_coef"),
+                          (dict(koopman_coef=True), "koopman_coef must be a finite number >= 0, got True"),
+                          (dict(contrastive_coef=float("nan")), "contrastive_coef must be a finite number >= 0, got nan"),
+                          (dict(contrastive_coef="0.1"), "contrastive_coef must be a finite number >= 0, got '0.1'"),
                           (dict(diagnostics_interval=0), "diagnostics_interval must be a positive integer, got 0"),
                           (dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": "yes"}),
                            "prediction_trains_encoder must be True or False"),
@@ -524,6 +527,9 @@ def test_bad_hyperparameters_name_themselves():
             small_model(**kwargs)
     with pytest.raises(ValueError, match="prediction_coef"):
         AuxiliaryLossCallback(prediction_coef=-0.1)
+    with pytest.raises(ValueError, match="contrastive_coef must be a finite number >= 0, got False"):
+        AuxiliaryLossCallback(contrastive_coef=False)
+    assert AuxiliaryLossCallback(contrastive_coef=np.float32(0.5), prediction_coef=None).contrastive_coef == 0.5
 
 
 def test_cached_inference_gains_follow_every_parameter_change():

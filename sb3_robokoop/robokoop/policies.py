@@ -51,7 +51,7 @@ from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 from sb3_robokoop.self_predictive import TARGETS as SELF_PREDICTIVE_TARGETS
 from sb3_robokoop.self_predictive import SelfPredictiveHead
 from sb3_robokoop.transition import MlpTransition
-from sb3_robokoop.validation import check_int
+from sb3_robokoop.validation import check_int, check_non_negative
 
 LOG_STD_BOUNDS = (-10.0, 2.0)
 DYNAMICS = ("spectral", "dense", "mlp")
@@ -301,9 +301,7 @@ class RoboKoopCritic(ContinuousCritic):
 def _check_self_predictive_options(self_predictive: bool, head: bool, target: str, encoder_lr_scale: float,
                                    actor_features: str, encoder_updates: str) -> None:
     """Refuse SPR-form loss options that need ``self_predictive=True``, and that loss without an actor head or per-loss steps."""
-    if (isinstance(encoder_lr_scale, bool) or not isinstance(encoder_lr_scale, (int, float))
-            or not np.isfinite(encoder_lr_scale) or encoder_lr_scale < 0):
-        raise ValueError(f"self_predictive_encoder_lr_scale must be a finite number >= 0, got {encoder_lr_scale!r}")
+    check_non_negative("self_predictive_encoder_lr_scale", encoder_lr_scale)
     if encoder_lr_scale != 1.0 and not self_predictive:
         raise ValueError(f"self_predictive_encoder_lr_scale={encoder_lr_scale!r} needs self_predictive=True (it sets how far "
                          "that loss steps the encoder)")

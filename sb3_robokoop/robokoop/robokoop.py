@@ -55,7 +55,7 @@ from sb3_robokoop.precision import check_bf16_setting, resolve_bf16
 from sb3_robokoop.returns import NStepReturns, n_step_returns
 from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
 from sb3_robokoop.step_budget import part
-from sb3_robokoop.validation import check_int
+from sb3_robokoop.validation import check_int, check_non_negative
 
 #: ``goal_source`` of a goal given by ``RoboKoop.set_goal``.
 GOAL_FRAME = "goal frame (set_goal)"
@@ -235,9 +235,8 @@ class RoboKoop(SAC):
         for name, value in (("encoder_tau", encoder_tau), ("tau", tau)):
             if not 0.0 < value <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {value!r}")
-        for name, value in (("koopman_coef", koopman_coef), ("contrastive_coef", contrastive_coef)):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        koopman_coef = check_non_negative("koopman_coef", koopman_coef)
+        contrastive_coef = check_non_negative("contrastive_coef", contrastive_coef)
         self.encoder_tau, self.koopman_horizon, self.koopman_coef = encoder_tau, koopman_horizon, koopman_coef
         self.contrastive_coef, self.auxiliary_losses = contrastive_coef, auxiliary_losses
         self.alpha_lr, self.alpha_beta, self.actor_update_freq = alpha_lr, alpha_beta, actor_update_freq
