@@ -982,7 +982,7 @@ def test_probe_section_shows_every_probed_variable_and_a_dash_where_a_model_was_
            "r2": {"z (encoder)": {"target x": 0.91}}}
     new = {**old, "label": "new", "model": "b.zip", "r2": {"z (encoder)": {"target x": 0.5, "sin target - shoulder": 0.25}}}
     (tmp_path / "latent_probe_reacher-easy.json").write_text(json.dumps([old, new]))
-    lines = report_sections.probe_section().splitlines()
+    lines = report_sections.probe_tables()["reacher-easy"].splitlines()
     assert "| model | latent | target x | sin target - shoulder |" in lines
     assert "| old | z (encoder) | 0.91 | - |" in lines and "| new | z (encoder) | 0.50 | 0.25 |" in lines
 
@@ -992,10 +992,11 @@ def test_probe_section_names_a_budget_every_model_shares_once_and_keeps_differin
     row = {"task": "reacher-easy", "model": "a.zip", "samples": 10, "data": "random poses", "r2": {"z (encoder)": {"target x": 0.9}}}
     probes = tmp_path / "latent_probe_reacher-easy.json"
     probes.write_text(json.dumps([{**row, "label": "a seed 0, 100k env steps"}, {**row, "label": "b seed 1, 100k env steps"}]))
-    text = report_sections.probe_section()
+    text = report_sections.probe_tables()["reacher-easy"]
     assert "each model at 100k env steps." in text and "| a seed 0 | z (encoder) | 0.90 |" in text.splitlines()
     probes.write_text(json.dumps([{**row, "label": "a seed 0, 100k env steps"}, {**row, "label": "b seed 1, 50k env steps"}]))
-    lines = report_sections.probe_section().splitlines()
+    lines = report_sections.probe_tables()["reacher-easy"].splitlines()
+    assert "each model at" not in "\n".join(lines)
     assert "| a seed 0, 100k env steps | z (encoder) | 0.90 |" in lines and "| b seed 1, 50k env steps | z (encoder) | 0.90 |" in lines
 
 
@@ -1006,10 +1007,11 @@ def test_benchmarks_md_links_each_tasks_probe_table_on_the_archive_page(tmp_path
     row = {"model": "a.zip", "label": "a", "samples": 10, "data": "random poses", "r2": {"z (encoder)": {"target x": 0.9}}}
     (tmp_path / "latent_probe.json").write_text(json.dumps([{**row, "task": "cartpole-swingup"}]))
     (tmp_path / "latent_probe_reacher-easy.json").write_text(json.dumps([{**row, "task": "reacher-easy"}]))
-    probes = report_sections.probe_section()
-    headings = [line for line in probes.splitlines() if line.startswith("## ")]
-    pointer = probes_pointer(probes)
-    assert len(headings) == 2 and "| a | z (encoder) | 0.90 |" not in pointer
-    for task, heading in zip(["cartpole-swingup", "reacher-easy"], headings, strict=True):
+    probes = report_sections.probe_tables()
+    assert list(probes) == ["cartpole-swingup", "reacher-easy"]
+    headings = [line.removeprefix("## ") for table in probes.values() for line in table.splitlines() if line.startswith("## ")]
+    pointer = probes_pointer(list(probes))
+    assert headings == [report_sections.probe_heading(task) for task in probes] and "| a | z (encoder) | 0.90 |" not in pointer
+    for task, heading in zip(probes, headings, strict=True):
         assert f"[{task}](docs/benchmarks_archive.md#{_anchor(heading)})" in pointer
-    assert probes_pointer("") == ""
+    assert probes_pointer([]) == ""

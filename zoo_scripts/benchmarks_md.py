@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from zoo_scripts import paths
-from zoo_scripts.registry import BENCHMARK_TASK, CURRENT_ARMS, describe_pins, describe_variant, report_commands
+from zoo_scripts.registry import CURRENT_ARMS, describe_pins, describe_variant, report_commands
 from zoo_scripts.report_cells import git_last_commit, iqm_cell, load_result, reached, score
 from zoo_scripts.report_sections import (
     aggregate_section,
@@ -24,7 +24,8 @@ from zoo_scripts.report_sections import (
     make_train_section,
     other_ladders_section,
     other_tasks_section,
-    probe_section,
+    probe_heading,
+    probe_tables,
     reacher_retargeting_section,
     retargeting_section,
     robustness_section,
@@ -300,14 +301,12 @@ def targets_section(pixels: dict | None, ladder: dict | None, long_budget: dict 
     return "\n".join(lines) + "\n"
 
 
-def probes_pointer(probes: str) -> str:
+def probes_pointer(tasks: list[str]) -> str:
     """BENCHMARKS.md's line for the latent probes, whose tables (a diagnosis of the runs, not a result) are on the
-    archive page: a link to each task's table."""
-    titles = [line.removeprefix("## ") for line in probes.splitlines() if line.startswith("## ")]
-    if not titles:
+    archive page: a link to each of ``tasks``' tables."""
+    if not tasks:
         return ""
-    tasks = [title.split(" (")[0].partition(": ")[2] or BENCHMARK_TASK for title in titles]
-    links = ", ".join(f"[{task}]({ARCHIVE_PAGE}#{_anchor(title)})" for task, title in zip(tasks, titles, strict=True))
+    links = ", ".join(f"[{task}]({ARCHIVE_PAGE}#{_anchor(probe_heading(task))})" for task in tasks)
     return ("## What the latents hold (`python zoo_scripts/probe_latent.py`)\n\nThe held-out R^2 of a linear probe from "
             f"each model's latents to the task's state, on the archive page: {links}.\n")
 
@@ -325,8 +324,8 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
     for name, (current, _) in zip(experiments, sections):
         parts += [current, paired_tests_section(pixels) if name == "sample_efficiency" else ""]
-    probes = probe_section()
-    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), long_budget_section(), probes_pointer(probes),
+    probes = probe_tables()
+    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), long_budget_section(), probes_pointer(list(probes)),
               make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(),
               reacher_retargeting_section(), OPEN_QUESTIONS]
@@ -334,7 +333,7 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     page.write_text("\n".join(part for part in parts if part))
     archive = page.parent / ARCHIVE_PAGE
     archive.parent.mkdir(parents=True, exist_ok=True)
-    archive.write_text("\n".join([ARCHIVE_HEADER, *(part for _, part in sections if part), *([probes] if probes else []),
+    archive.write_text("\n".join([ARCHIVE_HEADER, *(part for _, part in sections if part), *probes.values(),
                                   provenance_section({**experiments, **({"long_budget": long_budget} if long_budget else {})})]))
 
 

@@ -54,19 +54,23 @@ def data_text(result: dict) -> str:
     return f"{result['episodes']} episodes of each model's own stochastic policy"
 
 
-def probe_section() -> str:
+def probe_heading(task: str) -> str:
+    """The heading of ``task``'s latent-probe table, without its ``## ``: the pages that link to the table build it here."""
+    command = "python zoo_scripts/probe_latent.py" + ("" if task == BENCHMARK_TASK else f" --task {task}")
+    return "What the latents hold" + ("" if task == BENCHMARK_TASK else f": {task}") + f" (`{command}`)"
+
+
+def probe_tables() -> dict[str, str]:
     """What the latents hold: the linear probe's held-out R^2 per model (``probe_latent.py --out``), a table per task
-    (``latent_probe.json`` for the benchmark task, ``latent_probe_<task>.json`` for the others)."""
-    parts = []
+    (``latent_probe.json`` for the benchmark task, ``latent_probe_<task>.json`` for the others), by task."""
+    tables = {}
     for path in sorted(paths.BENCH.glob("latent_probe*.json")):
         results = json.loads(path.read_text())
         task = results[0].get("task", BENCHMARK_TASK)
         names = list(dict.fromkeys(name for result in results for scores in result["r2"].values() for name in scores))
-        budgets = {result["label"].rpartition(", ")[2] for result in results}
-        budget = budgets.pop() if len(budgets) == 1 and all(", " in result["label"] for result in results) else None
-        command = "python zoo_scripts/probe_latent.py" + ("" if task == BENCHMARK_TASK else f" --task {task}")
-        title = "What the latents hold" + ("" if task == BENCHMARK_TASK else f": {task}")
-        lines = [f"## {title} (`{command}`)", "",
+        budgets = {result["label"].rpartition(", ")[2] if ", " in result["label"] else None for result in results}
+        budget = next(iter(budgets)) if len(budgets) == 1 else None  # said once when every model shares it
+        lines = [f"## {probe_heading(task)}", "",
                  f"Held-out R^2 of a ridge regression from each latent to {task}'s state, scored on the second half of "
                  f"{data_text(results[0])} (the first half fits it)" + (f", each model at {budget}. " if budget else ". ") +
                  "The LQR is linear in y: it cannot use what y holds only nonlinearly. Untrained z's scores are in the "
@@ -80,8 +84,8 @@ def probe_section() -> str:
                 lines.append(f"| {label} | {latent} | " + " | ".join(f"{scores[n]:.2f}" if n in scores else "-" for n in names)
                              + " |")
                 label = ""
-        parts.append("\n".join(lines) + "\n")
-    return "\n".join(parts)
+        tables[task] = "\n".join(lines) + "\n"
+    return tables
 
 
 _PRECISION_SETTINGS = ("fp32, channels_last off", "fp32, channels_last on", "bf16, channels_last off", "bf16, channels_last on")
