@@ -201,7 +201,7 @@ def test_self_predictive_head_lets_the_loss_step_the_actors_head_and_the_actor_s
 def test_encoder_lr_scale_shrinks_the_losss_encoder_step_and_not_its_heads(tmp_path, scale):
     """With ``self_predictive_encoder_lr_scale`` s, the loss's first Adam step moves every encoder parameter by
     s * lr * g / (|g| + eps) and every projection and predictor parameter by lr * g / (|g| + eps), for g the gradient
-    of L_spr alone (Adam's first step by hand); the scale survives save/load."""
+    of L_spr alone (Adam's first step by hand); the scale survives save/load and the learning-rate schedule."""
     lr = 1e-3
     model = small_model(learning_starts=40, learning_rate=lr,
                         policy_kwargs={**SPR_POLICY, "self_predictive_encoder_lr_scale": scale})
@@ -225,6 +225,7 @@ def test_encoder_lr_scale_shrinks_the_losss_encoder_step_and_not_its_heads(tmp_p
         th.testing.assert_close(p.detach(), p0 - step * g / (g.abs() + eps), rtol=0, atol=1e-6)
     model.save(tmp_path / "scaled.zip")
     loaded = RoboKoop.load(tmp_path / "scaled.zip", env=model.env, device="cpu")
+    loaded.learn(10, reset_num_timesteps=False)  # the learning-rate schedule, applied each update, keeps the scale
     assert [group["lr"] for group in loaded.policy.self_predictive_optimizer.param_groups] == [scale * lr, lr]
 
 
