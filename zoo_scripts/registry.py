@@ -154,12 +154,6 @@ SHARED_ABLATIONS = {
     "self-predictive-change": {"policy": {"self_predictive": True, "self_predictive_target": "change"}},
     # CURL's and DrQ's cheetah-run learning rate (1e-3 on their other tasks), for the actor, critic and encoder
     "lr-2e-4": {"hyper": {"learning_rate": 2e-4}},
-    # the SPR-form loss stepping the actor's head too: on ball_in_cup-catch's seed 1 the head, which only the actor
-    # loss trains, gave one latent for every frame (spread 0.005-0.007) for 9k agent steps without reward, and the
-    # LQR's mean with it (the critic's latent kept a spread of 0.22-0.40)
-    "strides-2211-n-step-3-self-predictive-head": {"hyper": {"n_step": 3},
-                                                   "policy": {"self_predictive": True, "self_predictive_head": True},
-                                                   "features": {"conv_strides": (2, 2, 1, 1)}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
