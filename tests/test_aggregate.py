@@ -40,6 +40,21 @@ def test_the_aggregate_normalises_by_drq_and_takes_as_many_runs_of_each_task():
     assert cartpole["seeds"] == [0, 1, 2] and cartpole["curve_mean_difference"] == pytest.approx(np.mean([200.0, 200.0, 180.0]))
 
 
+def test_a_task_with_one_run_of_an_arm_stays_out_of_the_aggregate_and_keeps_its_paired_row():
+    """One run of cheetah's contrastive arm would bring every task down to one run, whose bootstrap interval has no
+    width: the aggregate keeps cartpole's two runs and lists cheetah per task only."""
+    results = {
+        "cartpole-swingup": {"env_steps": 100_000, "results": {"robokoop": _row([800.0, 700.0]),
+                                                                "contrastive": _row([600.0, 500.0])}},
+        "cheetah-run": {"env_steps": 100_000, "results": {"robokoop": _row([230.0, 240.0]), "contrastive": _row([270.0])}},
+    }
+    out = aggregate.aggregate(results, reps=200)
+    assert out["tasks"] == ["cartpole-swingup"] and out["runs_per_task"] == 2
+    low, high = out["robokoop"]["mean_ci95"]
+    assert low < high
+    assert out["per_task"]["cheetah-run"]["seeds"] == [0] and out["per_task"]["cheetah-run"]["curve_mean_difference"] == -40.0
+
+
 def test_no_task_with_both_arms_at_the_budget_gives_no_aggregate():
     results = {"reacher-easy": {"env_steps": 100_000, "results": {"robokoop": _row([400.0], stopped=(0,)),
                                                                    "contrastive": _row([300.0])}}}

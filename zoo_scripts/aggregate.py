@@ -3,8 +3,9 @@
 Each task's score is the return at the budget divided by DrQ's published 100k figure for that task (1.0 = DrQ's
 level), so tasks of different return scales weigh alike. rliable's stratified bootstrap wants the same number of
 runs on every task: the aggregate takes the first ``runs_per_task`` seeds that reached the budget on each task, the
-fewest any task and arm has, and says how many. Per task it also gives the paired curve-mean difference of the two
-arms (``run_statistics.paired_curve_mean_difference``), which uses each task's own seeds.
+fewest any task and arm has, and says how many. A task enters it with ``MIN_RUNS`` such seeds of each arm: the
+bootstrap resamples each task's runs, and one run gives an interval of no width. Per task it also gives the paired
+curve-mean difference of the two arms (``run_statistics.paired_curve_mean_difference``), which uses each task's own seeds.
 
     python zoo_scripts/experiments.py report   # writes benchmarks/aggregate.json and BENCHMARKS.md's "Across tasks"
 """
@@ -24,6 +25,8 @@ TASKS = ("cartpole-swingup", "reacher-easy", "walker-walk", "cheetah-run", "ball
 ARMS = ("robokoop", "contrastive")
 #: The reference each task's return is divided by.
 NORMALISER = "DrQ (its paper)"
+#: The seeds at the budget each arm needs on a task for the task to enter the aggregate.
+MIN_RUNS = 2
 
 
 def finals_at_budget(row: dict, budget: int) -> dict[int, float]:
@@ -47,13 +50,13 @@ def task_results(bench: Path | None = None) -> dict[str, dict]:
 
 def aggregate(results: dict[str, dict], reps: int = 2000, seed: int = 0) -> dict:
     """IQM and mean of the DrQ-normalised scores per arm with 95% stratified-bootstrap intervals, and the probability
-    that robokoop improves on contrastive-only with its interval, over the tasks where both arms have a seed at the
-    budget (``runs_per_task`` of each); and per task the paired curve-mean difference."""
+    that robokoop improves on contrastive-only with its interval, over the tasks where both arms have ``MIN_RUNS``
+    seeds at the budget (``runs_per_task`` of each); and per task the paired curve-mean difference."""
     from rliable import library, metrics
 
     finals = {task: {arm: finals_at_budget(data["results"][arm], data["env_steps"]) for arm in ARMS}
               for task, data in results.items()}
-    tasks = [task for task in results if all(finals[task][arm] for arm in ARMS)]
+    tasks = [task for task in results if all(len(finals[task][arm]) >= MIN_RUNS for arm in ARMS)]
     runs = min((len(finals[task][arm]) for task in tasks for arm in ARMS), default=0)
     out: dict = {"normaliser": NORMALISER, "tasks": tasks, "runs_per_task": runs, "per_task": {}}
     for task, data in results.items():

@@ -337,8 +337,8 @@ def aggregate_section() -> str:
     lines = ["## Across tasks (`python zoo_scripts/experiments.py report`)", ""]
     if out["tasks"]:
         lines += ["Returns at the budget divided by DrQ's published 100k figure per task (1.0 = DrQ's level) on "
-                  f"{', '.join(out['tasks'])}, {out['runs_per_task']} run(s) of each task and arm; rliable's IQM and mean "
-                  "with 95% stratified-bootstrap intervals.", "",
+                  f"{', '.join(out['tasks'])}, {out['runs_per_task']} run(s) of each task and arm (a task enters with "
+                  f"{aggregate.MIN_RUNS} of each); rliable's IQM and mean with 95% stratified-bootstrap intervals.", "",
                   "| arm | IQM [95% CI] | mean [95% CI] |", "| --- | --- | --- |"]
         for arm in aggregate.ARMS:
             row = out[arm]
@@ -348,7 +348,7 @@ def aggregate_section() -> str:
         lines += ["", f"Probability that robokoop improves on contrastive-only: {out['probability_of_improvement']:.2f} "
                   f"[{low:.2f}, {high:.2f}].", ""]
     else:
-        lines += ["No task has both arms at the budget yet.", ""]
+        lines += [f"No task has {aggregate.MIN_RUNS} seeds of both arms at the budget yet.", ""]
     lines += ["| task | seeds of both arms at the budget | curve mean, robokoop - contrastive (paired, ± s.e.) | DrQ at 100k |",
               "| --- | --- | --- | --- |"]
     for task, row in out["per_task"].items():
