@@ -7,7 +7,7 @@ fewest any task and arm has, and says how many. A task enters it with ``MIN_RUNS
 bootstrap resamples each task's runs, and one run gives an interval of no width. Per task it also gives the paired
 curve-mean difference of the two arms (``run_statistics.paired_curve_mean_difference``), which uses each task's own seeds.
 
-    python zoo_scripts/experiments.py report   # writes benchmarks/aggregate.json and BENCHMARKS.md's "Across tasks"
+    python zoo_scripts/experiments.py report   # writes BENCHMARKS.md's "Across tasks" section
 """
 
 from __future__ import annotations
