@@ -975,7 +975,7 @@ def test_the_paired_test_of_two_arms_is_the_t_test_of_their_per_seed_differences
     assert paired_tests_section({**pixels, "results": {"robokoop": robokoop}}) == ""  # nothing to pair against
 
 
-def test_probe_section_shows_every_probed_variable_and_a_dash_where_a_model_was_probed_without_it(tmp_path, monkeypatch):
+def test_probe_table_shows_every_probed_variable_and_a_dash_where_a_model_was_probed_without_it(tmp_path, monkeypatch):
     """A model probed before a state variable was added keeps its row; the new variable's column shows '-' there."""
     monkeypatch.setattr(paths, "BENCH", tmp_path)
     old = {"task": "reacher-easy", "label": "old", "model": "a.zip", "samples": 10, "data": "random poses",
@@ -987,7 +987,7 @@ def test_probe_section_shows_every_probed_variable_and_a_dash_where_a_model_was_
     assert "| old | z (encoder) | 0.91 | - |" in lines and "| new | z (encoder) | 0.50 | 0.25 |" in lines
 
 
-def test_probe_section_names_a_budget_every_model_shares_once_and_keeps_differing_ones_in_the_labels(tmp_path, monkeypatch):
+def test_probe_table_names_a_budget_every_model_shares_once_and_keeps_differing_ones_in_the_labels(tmp_path, monkeypatch):
     monkeypatch.setattr(paths, "BENCH", tmp_path)
     row = {"task": "reacher-easy", "model": "a.zip", "samples": 10, "data": "random poses", "r2": {"z (encoder)": {"target x": 0.9}}}
     probes = tmp_path / "latent_probe_reacher-easy.json"
