@@ -154,6 +154,9 @@ SHARED_ABLATIONS = {
     "self-predictive-change": {"policy": {"self_predictive": True, "self_predictive_target": "change"}},
     # CURL's and DrQ's cheetah-run learning rate (1e-3 on their other tasks), for the actor, critic and encoder
     "lr-2e-4": {"hyper": {"learning_rate": 2e-4}},
+    # the SPR-form loss stepping the encoder a quarter as far as the critic and the contrastive loss do: on reacher,
+    # cheetah and ball_in_cup the full step held the contrastive loss 2-6x above the runs without it
+    "self-predictive-encoder-lr-0.25": {"policy": {"self_predictive": True, "self_predictive_encoder_lr_scale": 0.25}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
@@ -194,7 +197,8 @@ LONG_BUDGET_DEFAULTS = {"env_steps": 500_000, "eval_every": 50_000, "seeds": [0]
 #: The few ablations drawn beside the default in each experiment's second figure.
 ABLATION_FIGURES = {"sample_efficiency": ["robokoop", "latent-64", "batch-128", "self-predictive", "strides-2211-batch-128",
                                          "strides-2211-n-step-3", "strides-2211-n-step-3-drq-k2-m2",
-                                         "strides-2211-n-step-3-84px-batch-128", "self-predictive-change"],
+                                         "strides-2211-n-step-3-84px-batch-128", "self-predictive-change",
+                                         "self-predictive-encoder-lr-0.25"],
                     "ladder": ["robokoop", "self-predictive", "self-predictive-head", "drq-k2", "prediction-to-encoder",
                                "self-predictive-change"],
                     "long_budget": ["robokoop", "bf16", "strides-2211-n-step-3"]}
