@@ -53,6 +53,9 @@ OPEN_QUESTIONS = """## Open questions
 - The paper's "100k" stands beside its table's train steps: Long budget sets the default beside both readings.
 - The fp32 long run dips mid-way while its training return rises
   ([reading a run](docs/diagnostics.md#signs-of-trouble)).
+- The SPR-form loss's pull on the encoder is what the default gains on cartpole and what it loses on reacher; neither
+  its change target nor a quarter of its encoder step keeps both (Other tasks,
+  [reading a run](docs/diagnostics.md#signs-of-trouble)).
 """
 
 
