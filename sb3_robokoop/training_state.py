@@ -7,8 +7,8 @@ replaces. :func:`capture_training_state` adds the rest:
 
 - the random generators: torch, NumPy's global one (replay sampling), Python's
   ``random`` and the action space's (random exploration before ``learning_starts``);
-- the rollout position: ``_last_obs``, ``_last_original_obs``, ``_last_episode_starts``
-  and the episode-statistics buffers;
+- the rollout position: ``_last_obs``, ``_last_original_obs``, ``_last_episode_starts``,
+  the episode-statistics buffers and RoboKoop's colored exploration noise mid-sequence;
 - the environment mid-episode: every ``VecEnvWrapper`` layer (e.g. ``VecFrameStack``'s
   stacked frames, ``VecNormalize``'s statistics), ``DummyVecEnv``'s buffers, every
   Gymnasium wrapper (``Monitor``'s running episode, ``TimeLimit``'s counter, a
@@ -32,7 +32,8 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
-_ROLLOUT_ATTRIBUTES = ("_last_obs", "_last_original_obs", "_last_episode_starts", "ep_info_buffer", "ep_success_buffer")
+_ROLLOUT_ATTRIBUTES = ("_last_obs", "_last_original_obs", "_last_episode_starts", "ep_info_buffer", "ep_success_buffer",
+                       "_exploration_noise")
 
 
 def _picklable_attributes(layer: Any, skip: tuple[str, ...]) -> dict[str, Any]:

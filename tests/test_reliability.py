@@ -142,6 +142,7 @@ PROFILES = {
     "prediction to encoder": dict(policy_kwargs={**SMALL_POLICY, "prediction_trains_encoder": True}),
     "latent exploration std": dict(policy_kwargs={**SMALL_POLICY, "exploration_std": "latent"}),
     "wrapped buffer": dict(buffer_size=100),
+    "pink exploration noise": dict(exploration_noise_color=1.0, exploration_noise_steps=40),
 }
 
 
@@ -183,10 +184,12 @@ RESUME_ENVS = {"point mass": dict(env_id="RoboKoop/LinearPointMass-v0"),
                                                         (130, "joint encoder update", "point mass"),
                                                         (130, "prediction to encoder", "point mass"),
                                                         (130, "wrapped buffer", "point mass"),
+                                                        (130, "pink exploration noise", "point mass"),
                                                         (130, "fp32", "cartpole")])
 def test_resume_then_more_steps_equals_training_straight_through(tmp_path, checkpoint_at, profile, task):
     """Checkpoints before learning_starts (random actions) and mid-episode in training; on dm-control too, whose
-    episode in progress (MuJoCo's state, the task's generator) must continue exactly."""
+    episode in progress (MuJoCo's state, the task's generator) must continue exactly, and so must a colored exploration
+    noise's sequence."""
     straight = small_model(env=pixel_env(5, **RESUME_ENVS[task]), seed=5, **PROFILES[profile])
     straight.learn(230, callback=AtomicCheckpointCallback(checkpoint_at, str(tmp_path), keep=10))
     manifest = json.loads((tmp_path / "latest.json").read_text())

@@ -157,6 +157,9 @@ SHARED_ABLATIONS = {
     # the SPR-form loss stepping the encoder a quarter as far as the critic and the contrastive loss do: on reacher,
     # cheetah and ball_in_cup the full step held the contrastive loss 2-6x above the runs without it
     "self-predictive-encoder-lr-0.25": {"policy": {"self_predictive": True, "self_predictive_encoder_lr_scale": 0.25}},
+    # pink exploration noise (Eberhard et al., 2023): the rollout's Gaussian noise correlated over each episode, where
+    # ball_in_cup's seed 1 found no catch in 7.5k agent steps of white noise around a mean near 0
+    "pink-noise": {"hyper": {"exploration_noise_color": 1.0}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

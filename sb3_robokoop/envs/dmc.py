@@ -11,6 +11,7 @@ stacking is left to SB3's ``VecFrameStack`` (channel-last), so SB3 still sees an
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -52,6 +53,9 @@ class DMCPixels(gym.Env):
     :param render_mode: only ``"rgb_array"`` (the observation itself) is supported.
     :param observation: ``"pixels"`` (``uint8`` frames) or ``"state"`` (the flattened
         observation dict; ``render()`` still draws the camera view for videos).
+
+    ``episode_steps`` holds the agent steps per episode (dm-control's time limit over the control step and the
+    action repeat: 125 on cartpole-swingup, 250 on reacher, cheetah and ball_in_cup, 500 on walker).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -96,6 +100,7 @@ class DMCPixels(gym.Env):
         if shadow_size is not None:  # read when the first frame creates the rendering context
             dm_env.physics.model.vis.quality.shadowsize = check_int("shadow_size", shadow_size)
         self._env = DmControlCompatibilityV0(dm_env)  # frames come from this wrapper's own camera (_draw)
+        self.episode_steps = math.ceil(dm_env._step_limit / self.action_repeat) if math.isfinite(dm_env._step_limit) else None
         self.physics = dm_env.physics
         if observation == "pixels":
             self.observation_space = spaces.Box(0, 255, (self.height, self.width, 3), dtype=np.uint8)

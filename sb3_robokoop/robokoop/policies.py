@@ -253,6 +253,17 @@ class LQRActor(BasePolicy):
         mean = self.mean_from_features(features, gains)
         return self.action_dist.log_prob_from_params(mean, self.log_std_from_features(features))
 
+    def action_from_noise(self, obs: PyTorchObs, noise: th.Tensor) -> th.Tensor:
+        """``tanh(mu + sigma * noise)`` for observations and given standard-normal noise (B, m): the policy's
+        sample with the noise supplied, for colored exploration (``RoboKoop(exploration_noise_color=...)``).
+
+        :param obs: observations, as for ``forward``.
+        :param noise: the standard-normal noise, one row per observation.
+        """
+        latent = self._latent(obs)
+        mean = self.mean_from_features(latent)
+        return th.tanh(mean + self.log_std_from_features(latent).exp() * noise)
+
     def _latent(self, obs: PyTorchObs) -> th.Tensor:
         return self.koopman_latent(self.features_extractor, preprocess_obs(obs, self.observation_space, self.normalize_images))
 

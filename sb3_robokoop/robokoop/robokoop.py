@@ -51,6 +51,7 @@ from stable_baselines3.sac import SAC
 
 from sb3_robokoop.buffers import SequenceReplayBuffer
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
+from sb3_robokoop.exploration import ColoredExplorationNoise, episode_steps_of
 from sb3_robokoop.precision import check_bf16_setting, resolve_bf16
 from sb3_robokoop.returns import NStepReturns, n_step_returns
 from sb3_robokoop.robokoop.policies import CnnPolicy, MlpPolicy, RoboKoopPolicy
@@ -167,6 +168,12 @@ class RoboKoop(SAC):
         of K independent augmentations of o_{t+n} (1: CURL's single one).
     :param critic_augmentations: M, DrQ's critic averaging: the critic loss is the mean over M independent
         augmentations of o_t against the same target (1: one). The other losses use the first.
+    :param exploration_noise_color: beta, the exponent of the rollout noise's power spectrum ``1 / f^beta``: 0
+        (default) SAC's white noise, drawn afresh at every step; 1 pink noise, correlated in time over an episode
+        (``sb3_robokoop.exploration``). Only the order of the noise in time changes: each action is still drawn from
+        the policy's distribution, and the losses are SAC's.
+    :param exploration_noise_steps: the colored noise's sequence length in agent steps (None: the episode's length,
+        from the env's ``TimeLimit`` or its ``episode_steps``). Only with ``exploration_noise_color > 0``.
     :param diagnostics_interval: gradient steps between diagnostics (each loss's gradient norm at the encoder, the
         latent spreads, the LQR gain, the closed-loop spectral radius), logged to TensorBoard.
     :param stats_window_size: episodes the rollout statistics average over, as in SAC (100).
@@ -213,6 +220,8 @@ class RoboKoop(SAC):
         fp32_q_heads: bool = False,
         target_augmentations: int = 1,
         critic_augmentations: int = 1,
+        exploration_noise_color: float = 0.0,
+        exploration_noise_steps: int | None = None,
         diagnostics_interval: int = 100,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -247,6 +256,11 @@ class RoboKoop(SAC):
         if not isinstance(fp32_q_heads, bool):
             raise ValueError(f"fp32_q_heads must be True or False, got {fp32_q_heads!r}")
         self.fp32_q_heads = fp32_q_heads
+        self.exploration_noise_color = check_non_negative("exploration_noise_color", exploration_noise_color)
+        if exploration_noise_steps is not None:
+            check_int("exploration_noise_steps", exploration_noise_steps)
+        self.exploration_noise_steps = exploration_noise_steps
+        self._exploration_noise: ColoredExplorationNoise | None = None
         if use_sde or (policy_kwargs or {}).get("use_sde"):
             raise ValueError("use_sde must be False: RoboKoop explores with a learnable diagonal std around the LQR "
                              "control (gSDE is not supported)")
@@ -379,7 +393,7 @@ class RoboKoop(SAC):
         super().set_parameters(params, exact_match=exact_match, device=device)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "aux_callback", "use_bf16", "bf16_reason"]
+        return [*super()._excluded_save_params(), "aux_callback", "use_bf16", "bf16_reason", "_exploration_noise"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
@@ -418,12 +432,46 @@ class RoboKoop(SAC):
             self.aux_callback = None
         return callback
 
+    # ------------------------------------------------------------------ exploration
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
+                     tb_log_name: str = "run", progress_bar: bool = False):
+        """SAC's set-up, and the colored exploration noise when ``exploration_noise_color > 0`` (kept when a
+        resumed run's training state brought its own)."""
+        new_episode = reset_num_timesteps or self._last_obs is None  # SB3 resets the env then
+        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self._exploration_noise is not None and new_episode:
+            self._exploration_noise.reset()
+        if self.exploration_noise_color > 0 and self._exploration_noise is None:
+            steps = self.exploration_noise_steps or episode_steps_of(self.env)
+            if steps is None:
+                raise ValueError("exploration_noise_steps: the env's episode length is unknown (no TimeLimit and no "
+                                 "episode_steps attribute); pass the colored noise's sequence length in agent steps")
+            self._exploration_noise = ColoredExplorationNoise(self.exploration_noise_color, int(np.prod(self.action_space.shape)),
+                                                              steps, seed=int(np.random.randint(2**31)))
+        return result
+
+    def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """SAC's exploration action (random before ``learning_starts``, then a sample of the policy), with the
+        policy's standard-normal noise taken from the colored process when ``exploration_noise_color > 0``:
+        ``tanh(mu(o_t) + sigma(o_t) * eps_t)``. Returns the action for the env and the scaled one for the buffer."""
+        if self._exploration_noise is None or self.num_timesteps < learning_starts:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        observation, _ = self.policy.obs_to_tensor(self._last_obs)
+        noise = th.as_tensor(self._exploration_noise.sample(), device=self.device).unsqueeze(0)
+        with th.no_grad():
+            buffer_action = self.actor.action_from_noise(observation, noise).cpu().numpy()
+        if action_noise is not None:
+            buffer_action = np.clip(buffer_action + action_noise(), -1, 1)
+        return self.policy.unscale_action(buffer_action), buffer_action
+
     # ------------------------------------------------------------------ data checks
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
         if not np.all(np.isfinite(reward)):
             raise ValueError(f"the environment returned a non-finite reward {reward!r} at step {self.num_timesteps}")
         if isinstance(new_obs, np.ndarray) and new_obs.dtype.kind == "f" and not np.all(np.isfinite(new_obs)):
             raise ValueError(f"the environment returned an observation with NaN or inf at step {self.num_timesteps}")
+        if self._exploration_noise is not None and dones[0]:
+            self._exploration_noise.reset()  # each episode explores with a sequence of its own
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     # ------------------------------------------------------------------ training
