@@ -55,7 +55,9 @@ OPEN_QUESTIONS = """## Open questions
   ([reading a run](docs/diagnostics.md#signs-of-trouble)).
 - The SPR-form loss's pull on the encoder is what the default gains on cartpole and what it loses on reacher; neither
   its change target nor a quarter of its encoder step keeps both (Other tasks,
-  [reading a run](docs/diagnostics.md#signs-of-trouble)).
+  [reading a run](docs/diagnostics.md#signs-of-trouble)). The same loss through an MLP transition with the MLP actor
+  (`spr-mlp`) reached 683.6 on reacher's seed 0 (curve mean 448.1; the default's 110.5), so the loss is lost there
+  with the Koopman rollout and the LQR actor, not by itself (one seed).
 - Ball_in_cup's seed 1 found no catch under white exploration noise with either actor; pink noise
   (`exploration_noise_color=1`) caught there within its first 1,000 policy steps. Whether it holds to 100k, and
   on cartpole's 3 seeds, is not measured yet ([reading a run](docs/diagnostics.md#signs-of-trouble)).
