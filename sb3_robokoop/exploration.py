@@ -29,8 +29,8 @@ class ColoredExplorationNoise:
     """
 
     def __init__(self, beta: float, action_dim: int, episode_steps: int, seed: int) -> None:
-        self.beta, self.action_dim, self.episode_steps, self.seed = float(beta), int(action_dim), int(episode_steps), seed
-        self.process = ColoredNoiseProcess(beta=self.beta, size=(self.action_dim, self.episode_steps),
+        self.episode_steps, self.seed = int(episode_steps), seed
+        self.process = ColoredNoiseProcess(beta=float(beta), size=(int(action_dim), self.episode_steps),
                                            rng=np.random.default_rng(seed))
 
     def sample(self) -> np.ndarray:
