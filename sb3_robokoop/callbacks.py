@@ -77,7 +77,7 @@ class AuxiliaryLossCallback(BaseCallback):
             error = ((predicted - targets.float()) ** 2).mean(dim=-1)
             out["prediction_loss"] = self.prediction_coef * (error * mask).sum() / mask.sum().clamp(min=1.0)
         if self_predictive_inputs is not None and policy.self_predictive is not None:
-            rollout = policy.actor.dynamics.rollout(self_predictive_inputs.float(), actions)
+            rollout = policy.self_predictive.rollout(self_predictive_inputs, actions, policy.actor.dynamics)
             out["self_predictive_loss"] = policy.self_predictive.loss(rollout, self_predictive_targets, mask,
                                                                       start=self_predictive_inputs,
                                                                       start_target=self_predictive_start_target)

@@ -31,7 +31,16 @@ and there the loss pulled reacher's encoder toward it (docs/diagnostics.md); in 
 both sides and earns nothing, so only what moves is to be predicted. ``g``, ``q`` and ``g~`` are affine, so
 their biases cancel in each difference.
 
-L_spr steps the encoder, ``g`` and ``q`` through an Adam of its own (the policy's
+With ``transition`` given (the policy's ``self_predictive_transition="mlp"``) the rollout is SPR's own instead: a
+residual MLP transition owned by the loss (``sb3_robokoop.transition.MlpTransition``) and trained by L_spr alone, as in
+SPR, while L_pred keeps fitting the Koopman dynamics the LQR plans with::
+
+    y_hat_{t+k+1} = y_hat_{t+k} + f([y_hat_{t+k}; u_{t+k}]),   y_hat_t = y_t
+
+The encoder then learns to be predictable by a model that is not held linear, and the linear model is fitted to that
+encoder's latent, rather than the encoder being pulled toward what the linear model can already roll out.
+
+L_spr steps the encoder, ``g`` and ``q`` (and its own transition) through an Adam of its own (the policy's
 ``self_predictive_optimizer``), so its step is not drowned by the contrastive gradient it would
 otherwise share an Adam with. The dynamics and the actor's head keep their own losses: L_pred's squared
 error fits the dynamics in the latent the LQR acts on, and the actor loss trains the head.
@@ -49,6 +58,8 @@ from torch import nn
 PROJECTION_DIM = 256
 #: What the loss predicts: ``"latent"``, y_{t+k} itself (SPR's form); ``"change"``, y_{t+k} - y_t.
 TARGETS = ("latent", "change")
+#: What rolls y_t forward: ``"dynamics"``, the policy's dynamics that L_pred fits; ``"mlp"``, a transition of the loss's own.
+TRANSITIONS = ("dynamics", "mlp")
 
 
 class SelfPredictiveHead(nn.Module):
@@ -58,21 +69,36 @@ class SelfPredictiveHead(nn.Module):
     :param latent_dim: size of the latent the Koopman dynamics roll out (2n).
     :param projection_dim: output size of the projection and the predictor.
     :param target: one of ``TARGETS``: predict the later latents (``"latent"``) or their change from y_t (``"change"``).
+    :param transition: the loss's own latent transition (a module with ``rollout(y0, actions)``), trained with the
+        projection and predictor; None (default): the rollout is the policy's dynamics, which L_pred trains.
     """
 
-    def __init__(self, head: nn.Module, latent_dim: int, projection_dim: int = PROJECTION_DIM, target: str = "latent") -> None:
+    def __init__(self, head: nn.Module, latent_dim: int, projection_dim: int = PROJECTION_DIM, target: str = "latent",
+                 transition: nn.Module | None = None) -> None:
         super().__init__()
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         self.target = target
+        self.transition = transition
         self.projection = nn.Linear(latent_dim, projection_dim)
         self.predictor = nn.Linear(projection_dim, projection_dim)
         self.target_head = copy.deepcopy(head).requires_grad_(False)
         self.target_projection = copy.deepcopy(self.projection).requires_grad_(False)
 
     def trainable_parameters(self) -> list[nn.Parameter]:
-        """What L_spr trains here: the online projection and the predictor."""
-        return [*self.projection.parameters(), *self.predictor.parameters()]
+        """What L_spr trains here: the online projection and the predictor, and the loss's own transition where it has one."""
+        own = [] if self.transition is None else list(self.transition.parameters())
+        return [*self.projection.parameters(), *self.predictor.parameters(), *own]
+
+    def rollout(self, start: th.Tensor, actions: th.Tensor, dynamics: nn.Module) -> th.Tensor:
+        """y_hat_{t+1..t+H} (P, H, 2n): the loss's own transition's rollout where it has one, else ``dynamics``'.
+
+        :param start: y_t (P, 2n), with gradient into the encoder.
+        :param actions: u_t .. u_{t+H-1} (P, H, m).
+        :param dynamics: the policy's dynamics (which L_pred fits), used where the loss has no transition of its own.
+        """
+        model = dynamics if self.transition is None else self.transition
+        return model.rollout(start.float(), actions)
 
     def ema_pairs(self, head: nn.Module) -> tuple[list[th.Tensor], list[th.Tensor]]:
         """``(online, target)`` tensors whose targets follow the online side by EMA: the head and the projection.

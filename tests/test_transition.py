@@ -64,3 +64,69 @@ def test_save_load_keeps_the_transition(tmp_path):
 def test_the_lqr_needs_linear_dynamics():
     with pytest.raises(ValueError, match="dynamics='mlp' needs controller='mlp'"):
         small_model(policy_kwargs={**SMALL_POLICY, "dynamics": "mlp"})
+
+
+SPR_OWN_TRANSITION = {**SMALL_POLICY, "self_predictive": True, "self_predictive_transition": "mlp"}
+
+
+def test_spr_through_its_own_transition_leaves_the_koopman_model_to_the_prediction_loss():
+    """With ``self_predictive_transition="mlp"`` the SPR-form loss is its loss of the own transition's rollout
+    (recomputed here from ``MlpTransition.rollout``, checked against NumPy above), not of the Koopman rollout; its Adam
+    holds that transition and the prediction loss's Adam the Koopman model, and neither holds the other's; a gradient
+    step moves the transition through L_spr and the Koopman model through L_pred; the LQR keeps its gains."""
+    model = small_model(policy_kwargs=SPR_OWN_TRANSITION)
+    model.learn(60)
+    policy, spr = model.policy, model.policy.self_predictive
+    assert isinstance(spr.transition, MlpTransition) and policy.actor.lqr_gains() is not None
+    spr_held = {id(p) for group in policy.self_predictive_optimizer.param_groups for p in group["params"]}
+    pred_held = {id(p) for group in policy.koopman_optimizer.param_groups for p in group["params"]}
+    own, koopman = list(spr.transition.parameters()), list(policy.actor.dynamics.parameters())
+    assert all(id(p) in spr_held and id(p) not in pred_held for p in own)
+    assert all(id(p) in pred_held and id(p) not in spr_held for p in koopman)
+
+    with th.no_grad():  # a transition that is no longer the identity map, so that the two rollouts differ
+        spr.transition.net[2].weight.normal_(std=0.1)
+    batch = model.replay_buffer.sample_sequences(16, model.koopman_horizon)
+    encodings = model._encode(batch)
+    n_pred = encodings.targets.shape[0]
+    actions = batch.actions[:n_pred]
+    loss = model.aux_callback.losses(policy, encodings.latents, encodings.positives, actions, encodings.targets,
+                                     batch.mask[:n_pred], self_predictive_inputs=encodings.self_predictive_inputs,
+                                     self_predictive_targets=encodings.self_predictive_targets)["self_predictive_loss"]
+    own_rollout = spr.transition.rollout(encodings.self_predictive_inputs, actions)
+    koopman_rollout = policy.actor.dynamics.rollout(encodings.self_predictive_inputs, actions)
+    mask = batch.mask[:n_pred]
+    assert loss.item() == pytest.approx(spr.loss(own_rollout, encodings.self_predictive_targets, mask).item(), rel=1e-6)
+    assert loss.item() != pytest.approx(spr.loss(koopman_rollout, encodings.self_predictive_targets, mask).item(), rel=1e-3)
+    koopman_grads = th.autograd.grad(loss, koopman, allow_unused=True, retain_graph=True)
+    assert all(g is None or not g.abs().any() for g in koopman_grads)
+    trunk_grad, own_grad = th.autograd.grad(loss, [policy.encoder.trunk_output_layer.weight, spr.transition.net[0].weight])
+    assert trunk_grad.abs().sum() > 0 and own_grad.abs().sum() > 0
+
+    own_before = [p.detach().clone() for p in own]
+    koopman_before = [p.detach().clone() for p in koopman]
+    model._gradient_step(16)
+    assert any(not th.equal(a, b) for a, b in zip(own_before, own))
+    assert any(not th.equal(a, b) for a, b in zip(koopman_before, koopman))
+
+
+def test_save_load_keeps_the_losss_own_transition(tmp_path):
+    model = small_model(policy_kwargs=SPR_OWN_TRANSITION)
+    model.learn(60)
+    with th.no_grad():
+        model.policy.self_predictive.transition.net[2].weight.normal_()
+    model.save(tmp_path / "own_transition.zip")
+    loaded = RoboKoop.load(tmp_path / "own_transition.zip", device="cpu")
+    assert loaded.policy.koopman_options["self_predictive_transition"] == "mlp"
+    for a, b in zip(model.policy.self_predictive.transition.parameters(),
+                    loaded.policy.self_predictive.transition.parameters(), strict=True):
+        assert th.equal(a, b)
+
+
+@pytest.mark.parametrize("options,message", [
+    ({"self_predictive_transition": "mlp"}, "self_predictive_transition='mlp' needs self_predictive=True"),
+    ({"self_predictive": True, "self_predictive_transition": "gru"}, "self_predictive_transition must be one of"),
+])
+def test_the_own_transition_is_refused_where_it_cannot_apply(options, message):
+    with pytest.raises(ValueError, match=message):
+        small_model(policy_kwargs={**SMALL_POLICY, **options})

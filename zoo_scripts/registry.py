@@ -160,6 +160,10 @@ SHARED_ABLATIONS = {
     # pink exploration noise (Eberhard et al., 2023): the rollout's Gaussian noise correlated over each episode, where
     # ball_in_cup's seed 1 found no catch in 7.5k agent steps of white noise around a mean near 0
     "pink-noise": {"hyper": {"exploration_noise_color": 1.0}},
+    # the SPR-form loss through a transition of its own (SPR's residual MLP, trained by that loss) rather than the
+    # Koopman model, which L_pred still fits for the LQR: on reacher the same loss through an MLP transition with the
+    # MLP actor (spr-mlp) scored 683.6 on seed 0 where the default scored 110.5
+    "self-predictive-mlp-transition": {"policy": {"self_predictive": True, "self_predictive_transition": "mlp"}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

@@ -16,8 +16,8 @@ Modules, and which losses train them (CURL's routing, not SB3's shared-extractor
 - ``critic`` twin Q networks on ``(z, u)``: the critic loss; ``critic_target``: EMA (``tau``).
 - ``contrastive`` (the bilinear W): the contrastive loss.
 - ``self_predictive`` (only with ``self_predictive=True``): the projection, predictor and EMA targets of
-  the SPR-form latent loss, which trains the encoder through ``self_predictive_optimizer``
-  (``sb3_robokoop.self_predictive``).
+  the SPR-form latent loss (and its own transition with ``self_predictive_transition="mlp"``), which trains
+  the encoder through ``self_predictive_optimizer`` (``sb3_robokoop.self_predictive``).
 
 How the encoder's losses are stepped (``encoder_updates``): ``"per_loss"`` (default) gives the
 auxiliary losses their own Adam over the encoder and W (``auxiliary_optimizer``), as CURL's code
@@ -49,6 +49,7 @@ from sb3_robokoop.encoders import ContrastiveHead, KoopmanCnnEncoder, KoopmanMlp
 from sb3_robokoop.initialisation import WEIGHT_INITS, orthogonal_init_
 from sb3_robokoop.koopman import DenseKoopman, LQRCost, SpectralKoopman
 from sb3_robokoop.self_predictive import TARGETS as SELF_PREDICTIVE_TARGETS
+from sb3_robokoop.self_predictive import TRANSITIONS as SELF_PREDICTIVE_TRANSITIONS
 from sb3_robokoop.self_predictive import SelfPredictiveHead
 from sb3_robokoop.transition import MlpTransition
 from sb3_robokoop.validation import check_int, check_non_negative
@@ -309,8 +310,8 @@ class RoboKoopCritic(ContinuousCritic):
         return tuple(q_net(qvalue_input).float() for q_net in self.q_networks)
 
 
-def _check_self_predictive_options(self_predictive: bool, head: bool, target: str, encoder_lr_scale: float,
-                                   actor_features: str, encoder_updates: str) -> None:
+def _check_self_predictive_options(self_predictive: bool, head: bool, target: str, transition: str,
+                                   encoder_lr_scale: float, actor_features: str, encoder_updates: str) -> None:
     """Refuse SPR-form loss options that need ``self_predictive=True``, and that loss without an actor head or per-loss steps."""
     check_non_negative("self_predictive_encoder_lr_scale", encoder_lr_scale)
     if encoder_lr_scale != 1.0 and not self_predictive:
@@ -320,6 +321,9 @@ def _check_self_predictive_options(self_predictive: bool, head: bool, target: st
         raise ValueError("self_predictive_head=True needs self_predictive=True (it lets that loss train the actor's head)")
     if target != "latent" and not self_predictive:
         raise ValueError(f"self_predictive_target={target!r} needs self_predictive=True (it chooses what that loss predicts)")
+    if transition != "dynamics" and not self_predictive:
+        raise ValueError(f"self_predictive_transition={transition!r} needs self_predictive=True (it chooses what rolls "
+                         "that loss's latent forward)")
     if self_predictive and (actor_features == "shared" or encoder_updates != "per_loss"):
         raise ValueError("self_predictive=True needs an actor head (actor_features 'own_head' or 'latent_head') and "
                          f"encoder_updates='per_loss'; got actor_features={actor_features!r}, "
@@ -386,6 +390,10 @@ class RoboKoopPolicy(SACPolicy):
     :param self_predictive_target: what the SPR-form loss predicts: ``"latent"`` (default), the later latents
         themselves (SPR's form); ``"change"``, their change from the start's latent, in which what never moves
         within an episode cancels (``sb3_robokoop.self_predictive``). Only with ``self_predictive=True``.
+    :param self_predictive_transition: what rolls the SPR-form loss's latent forward: ``"dynamics"`` (default), the
+        policy's dynamics, which L_pred fits and the LQR plans with; ``"mlp"``, SPR's own kind of transition owned
+        by the loss and trained by it alone (``sb3_robokoop.transition.MlpTransition``), while L_pred keeps fitting
+        the dynamics to the latent. Only with ``self_predictive=True``.
     :param self_predictive_encoder_lr_scale: the SPR-form loss's learning rate for the encoder (and the actor's
         head with ``self_predictive_head``) as a fraction of ``encoder_lr``; its projection and predictor keep
         ``encoder_lr``. Each per-loss Adam takes a step of about its learning rate whatever its loss's scale, so
@@ -452,6 +460,7 @@ class RoboKoopPolicy(SACPolicy):
         self_predictive: bool = False,
         self_predictive_head: bool = False,
         self_predictive_target: str = "latent",
+        self_predictive_transition: str = "dynamics",
         self_predictive_encoder_lr_scale: float = 1.0,
         exploration_std: str = "constant",
         weight_init: str = "default",
@@ -464,6 +473,8 @@ class RoboKoopPolicy(SACPolicy):
                                      ("encoder_updates", encoder_updates, ENCODER_UPDATES),
                                      ("exploration_std", exploration_std, EXPLORATION_STDS),
                                      ("self_predictive_target", self_predictive_target, SELF_PREDICTIVE_TARGETS),
+                                     ("self_predictive_transition", self_predictive_transition,
+                                      SELF_PREDICTIVE_TRANSITIONS),
                                      ("weight_init", weight_init, WEIGHT_INITS)):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
@@ -482,7 +493,7 @@ class RoboKoopPolicy(SACPolicy):
             raise ValueError(f"dynamics='mlp' needs controller='mlp': the LQR needs linear dynamics (spectral or dense), "
                              f"got controller={controller!r}")
         _check_self_predictive_options(self_predictive, self_predictive_head, self_predictive_target,
-                                       self_predictive_encoder_lr_scale, actor_features, encoder_updates)
+                                       self_predictive_transition, self_predictive_encoder_lr_scale, actor_features, encoder_updates)
         if prediction_trains_encoder and actor_features == "shared":
             raise ValueError("prediction_trains_encoder=True needs an actor head (actor_features 'own_head' or 'latent_head'); "
                              "with actor_features='shared' the prediction loss always trains the encoder")
@@ -499,6 +510,7 @@ class RoboKoopPolicy(SACPolicy):
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
                                     self_predictive=self_predictive, self_predictive_head=self_predictive_head,
                                     self_predictive_target=self_predictive_target,
+                                    self_predictive_transition=self_predictive_transition,
                                     self_predictive_encoder_lr_scale=self_predictive_encoder_lr_scale,
                                     exploration_std=exploration_std, weight_init=weight_init,
                                     augmentation_noise=augmentation_noise)
@@ -574,8 +586,11 @@ class RoboKoopPolicy(SACPolicy):
         self.koopman_optimizer = self.optimizer_class(prediction_groups, lr=opts["koopman_lr"], **optimizer_kwargs)
         self.self_predictive, self.self_predictive_optimizer = None, None
         if opts["self_predictive"]:
+            own_transition = (MlpTransition(features_dim // 2, action_dim)
+                              if opts["self_predictive_transition"] == "mlp" else None)
             self.self_predictive = SelfPredictiveHead(self.actor.koopman_head, features_dim,
-                                                      target=opts["self_predictive_target"]).to(self.device)
+                                                      target=opts["self_predictive_target"],
+                                                      transition=own_transition).to(self.device)
             head_params = list(self.actor.koopman_head.parameters()) if opts["self_predictive_head"] else []
             scale = opts["self_predictive_encoder_lr_scale"]
             # one group at the full step, as every zip saved before the scale existed holds
