@@ -56,11 +56,13 @@ OPEN_QUESTIONS = """## Open questions
 - The SPR-form loss's pull on the encoder is what the default gains on cartpole and what it loses on reacher; neither
   its change target nor a quarter of its encoder step keeps both (Other tasks,
   [reading a run](docs/diagnostics.md#signs-of-trouble)). The same loss through an MLP transition with the MLP actor
-  (`spr-mlp`) reached 683.6 on reacher's seed 0 (curve mean 448.1; the default's 110.5), so the loss is lost there
-  with the Koopman rollout and the LQR actor, not by itself (one seed).
+  (`spr-mlp`) did far better on reacher's seed 0. Through a transition of its own beside the LQR actor
+  (`self_predictive_transition="mlp"`) the encoder held reacher's arm again and both seeds beat the default, still
+  below CURL's figure: what is left is the LQR actor's, and on cartpole's pixels that form is not measured.
 - Ball_in_cup's seed 1 found no catch under white exploration noise with either actor; pink noise
-  (`exploration_noise_color=1`) caught there within its first 1,000 policy steps. Whether it holds to 100k, and
-  on cartpole's 3 seeds, is not measured yet ([reading a run](docs/diagnostics.md#signs-of-trouble)).
+  (`exploration_noise_color=1`) caught there within its first 1,000 policy steps but was level with white noise by
+  50k environment steps. Whether it holds to 100k, and on cartpole's 3 seeds, is not measured yet
+  ([reading a run](docs/diagnostics.md#signs-of-trouble)).
 """
 
 

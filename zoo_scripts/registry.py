@@ -164,6 +164,11 @@ SHARED_ABLATIONS = {
     # Koopman model, which L_pred still fits for the LQR: on reacher the same loss through an MLP transition with the
     # MLP actor (spr-mlp) scored 683.6 on seed 0 where the default scored 110.5
     "self-predictive-mlp-transition": {"policy": {"self_predictive": True, "self_predictive_transition": "mlp"}},
+    # ... with a ReLU hidden layer of 1024 in the actor's head: with that transition the encoder held reacher's arm again
+    # (probe_latent.py), but the LQR's mean is linear in the head's latent, and reacher's pointing needs products of
+    # angle features that the MLP actor forms
+    "self-predictive-mlp-transition-lifted-head": {"policy": {"self_predictive": True, "self_predictive_transition": "mlp",
+                                                             "actor_head_arch": [1024]}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
