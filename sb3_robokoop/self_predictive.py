@@ -91,7 +91,7 @@ class SelfPredictiveHead(nn.Module):
         return [*self.projection.parameters(), *self.predictor.parameters(), *own]
 
     def rollout(self, start: th.Tensor, actions: th.Tensor, dynamics: nn.Module) -> th.Tensor:
-        """y_hat_{t+1..t+H} (P, H, 2n): the loss's own transition's rollout where it has one, else ``dynamics``'.
+        """y_hat_{t+1..t+H} (P, H, 2n), rolled out by the loss's own transition where it has one, else by ``dynamics``.
 
         :param start: y_t (P, 2n), with gradient into the encoder.
         :param actions: u_t .. u_{t+H-1} (P, H, m).
