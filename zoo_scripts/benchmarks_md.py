@@ -57,8 +57,10 @@ OPEN_QUESTIONS = """## Open questions
   its change target nor a quarter of its encoder step keeps both (Other tasks,
   [reading a run](docs/diagnostics.md#signs-of-trouble)). The same loss through an MLP transition with the MLP actor
   (`spr-mlp`) did far better on reacher's seed 0. Through a transition of its own beside the LQR actor
-  (`self_predictive_transition="mlp"`) the encoder held reacher's arm again and both seeds beat the default, still
-  below CURL's figure: what is left is the LQR actor's, and on cartpole's pixels that form is not measured.
+  (`self_predictive_transition="mlp"`) the encoder held reacher's arm again and both seeds beat the default; a ReLU
+  layer under the LQR's latent (`actor_head_arch`) added more on both seeds, still below CURL's figure and below
+  `spr-mlp`'s one seed, and on cartpole's pixels one of its two seeds gave up the loss's gain. `spr-mlp` on reacher
+  has one seed.
 - Ball_in_cup's seed 1 found no catch under white exploration noise with either actor; pink noise
   (`exploration_noise_color=1`) caught there within its first 1,000 policy steps but was level with white noise by
   50k environment steps. Whether it holds to 100k, and on cartpole's 3 seeds, is not measured yet
