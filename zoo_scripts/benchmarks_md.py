@@ -56,11 +56,11 @@ OPEN_QUESTIONS = """## Open questions
 - The SPR-form loss's pull on the encoder is what the default gains on cartpole and what it loses on reacher; neither
   its change target nor a quarter of its encoder step keeps both (Other tasks,
   [reading a run](docs/diagnostics.md#signs-of-trouble)). The same loss through an MLP transition with the MLP actor
-  (`spr-mlp`) did far better on reacher's seed 0. Through a transition of its own beside the LQR actor
-  (`self_predictive_transition="mlp"`) the encoder held reacher's arm again and both seeds beat the default; a ReLU
-  layer under the LQR's latent (`actor_head_arch`) added more on both seeds, still below CURL's figure and below
-  `spr-mlp`'s one seed, and on cartpole's pixels one of its two seeds gave up the loss's gain. `spr-mlp` on reacher
-  has one seed.
+  (`spr-mlp`) did better on reacher's two seeds, above CURL's figure on seed 0 and below it on seed 1. Through a
+  transition of its own beside the LQR actor (`self_predictive_transition="mlp"`) the encoder held reacher's arm
+  again and both seeds beat the default; a ReLU layer under the LQR's latent (`actor_head_arch`) added more on both
+  seeds, still below CURL's figure and below `spr-mlp`'s curve mean, and on cartpole's pixels one of its two seeds
+  gave up the loss's gain.
 - Ball_in_cup's seed 1 found no catch under white exploration noise with either actor; pink noise
   (`exploration_noise_color=1`) caught there within its first 1,000 policy steps but was level with white noise by
   50k environment steps. Whether it holds to 100k, and on cartpole's 3 seeds, is not measured yet

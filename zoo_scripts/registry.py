@@ -162,7 +162,7 @@ SHARED_ABLATIONS = {
     "pink-noise": {"hyper": {"exploration_noise_color": 1.0}},
     # the SPR-form loss through a transition of its own (SPR's residual MLP, trained by that loss) rather than the
     # Koopman model, which L_pred still fits for the LQR: on reacher the same loss through an MLP transition with the
-    # MLP actor (spr-mlp) scored 683.6 on seed 0 where the default scored 110.5
+    # MLP actor (spr-mlp) scored 683.6 and 272.9 on seeds 0 and 1 where the default scored 110.5 and 201.1
     "self-predictive-mlp-transition": {"policy": {"self_predictive": True, "self_predictive_transition": "mlp"}},
     # ... with a ReLU hidden layer of 1024 in the actor's head: with that transition the encoder held reacher's arm again
     # (probe_latent.py), but the LQR's mean is linear in the head's latent, and reacher's pointing needs products of
