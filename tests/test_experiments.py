@@ -601,6 +601,32 @@ def test_a_run_of_one_seed_republishes_every_seed_found(tmp_path, monkeypatch):
     assert results["batch-128"]["seeds"] == [0, 1, 2] and results["batch-128"]["final_mean"] == 100.0
 
 
+def test_a_stopped_run_is_kept_out_of_the_arms_figures(tmp_path, monkeypatch):
+    """A seed stopped short of the budget stays in the curves but never in ``final_mean`` or ``curve_mean``: with
+    seed 0 finished (returns 20 then 100) and seed 1 stopped after its first evaluation (300), the arm's figures are
+    seed 0's alone, 100 and 60; with no seed finished they are over the runs in progress."""
+    import argparse
+
+    monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(paths, "BENCH", tmp_path)
+    monkeypatch.setattr(run_results, "random_action_return", lambda task, episodes: {"mean": 1.0, "std": 0.0})
+    monkeypatch.setattr(run_results, "plot_curves", lambda *a, **k: None)
+    monkeypatch.setattr(run_results, "plot_wall_clock", lambda *a, **k: None)
+    run = registry.SAME_RUN["sample_efficiency", "robokoop"][1]
+    for seed, steps, values in [(0, [1250, 2500], [20.0, 100.0]), (1, [1250], [300.0])]:
+        folder = tmp_path / "runs" / "sample_efficiency" / run / f"seed{seed}" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+        folder.mkdir(parents=True)
+        np.savez(folder / "evaluations.npz", timesteps=np.array(steps), results=np.repeat(np.array(values)[:, None], 10, 1))
+    args = argparse.Namespace(env="cartpole-swingup", profile="cpu", env_steps=20_000, eval_every=10_000, eval_episodes=10,
+                              seeds=[0, 1])
+    experiments.summarise("sample_efficiency", ["robokoop"], args)
+    row = json.loads((tmp_path / "sample_efficiency_cartpole-swingup.json").read_text())["results"]["robokoop"]
+    assert row["seeds"] == [0, 1] and row["final_env_steps"] == [20_000, 10_000] and row["summary_seeds"] == [0]
+    assert (row["final_mean"], row["curve_mean"], row["final_std"]) == (100.0, 60.0, 0.0)
+    in_progress = run_results.collect("sample_efficiency", ["robokoop"], [0, 1], "cartpole-swingup", "cpu", budget=40_000)
+    assert in_progress["robokoop"]["summary_seeds"] == [0, 1] and in_progress["robokoop"]["final_mean"] == 200.0
+
+
 def test_the_ablation_trains_only_its_own_arms():
     with pytest.raises(SystemExit):
         experiments.main(["init-ablation", "--variants", "robokoop"])

@@ -255,7 +255,8 @@ ARCHIVE_HEADER = """# Benchmarks archive: ablations, superseded variants and pro
 
 The runs behind the choices of the defaults and where every run was trained, read from the same committed result
 files as [BENCHMARKS.md](../BENCHMARKS.md) and rebuilt with it by `python zoo_scripts/experiments.py report`. A
-score averages only the seeds that reached the budget; a seed stopped short of it is shown apart.
+score and a curve mean average only the seeds that reached the budget (every seed while none has); a seed stopped
+short of it is shown apart.
 """
 
 

@@ -187,8 +187,14 @@ def training_hours(experiment: str, variant: str, seed: int, task: str, profile:
     return [float(h) / 3600 for h in hours]
 
 
-def collect(experiment: str, variants: list[str], seeds: list[int], task: str, profile: str) -> dict:
-    """Learning curves and final scores of every finished (or partial) run."""
+def collect(experiment: str, variants: list[str], seeds: list[int], task: str, profile: str,
+            budget: int | None = None) -> dict:
+    """Learning curves of every run found, finished or stopped, and each arm's scores over the seeds that reached
+    ``budget`` (environment steps; None: every seed counts as finished).
+
+    ``final_*`` and ``curve_mean`` are over ``summary_seeds``: the seeds that reached the budget, so a run stopped
+    short of it (or still training) never moves an arm's figures; only while no seed has reached it are they over every
+    seed found, as a view of the runs in progress."""
     repeat, out = ACTION_REPEAT[task], {}
     for variant in variants:
         curves, finals, seeds_found, episode_stds = [], [], [], []
@@ -211,10 +217,13 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str, p
                 extra = {"diagnostics": {tag: float(np.mean([d[tag] for d in diagnostics])) for tag in tags}}
             else:
                 extra = {}
+            counted = [i for i, c in enumerate(curves) if budget is None or c["env_steps"][-1] >= budget]
+            counted = counted or list(range(len(curves)))
+            finals, episode_stds = [finals[i] for i in counted], [episode_stds[i] for i in counted]
             point, low, high = iqm_with_interval(finals)
-            curve_mean = float(np.mean([np.mean(c["mean_return"]) for c in curves]))  # the area under the learning curve
+            curve_mean = float(np.mean([np.mean(curves[i]["mean_return"]) for i in counted]))  # area under the curve
             out[variant] = {**extra, "seeds": seeds_found, "curves": curves, "final_mean": float(np.mean(finals)),
-                            "curve_mean": curve_mean,
+                            "curve_mean": curve_mean, "summary_seeds": [seeds_found[i] for i in counted],
                             "final_std": float(np.std(finals)), "final_iqm": point, "final_iqm_ci95": [low, high],
                             "final_episode_std": float(np.mean(episode_stds)),
                             "final_env_steps": [c["env_steps"][-1] for c in curves]}
@@ -294,7 +303,7 @@ def summarise(experiment: str, variants: list[str], args) -> None:
     seeds = sorted({*args.seeds, *(int(p.name[4:]) for p in runs.glob("*/seed*") if p.name[4:].isdigit())})
     order = {variant: rank for rank, variant in enumerate([*COMPARED, *LADDER_VARIANTS, *INIT_VARIANTS])}  # as defined
     others = sorted((v for v in found if v not in listed), key=lambda v: (order.get(v, len(order)), v))
-    results = collect(experiment, listed + others, seeds, args.env, args.profile)
+    results = collect(experiment, listed + others, seeds, args.env, args.profile, budget=args.env_steps)
     report = {"task": args.env, "profile": args.profile, "env_steps": args.env_steps, "eval_every_env_steps": args.eval_every,
               "eval_episodes": args.eval_episodes, "seeds_planned": args.seeds, "results": results,
               "paper": PAPER_REFERENCE[experiment][0].get(args.env, {}), "paper_source": PAPER_REFERENCE[experiment][1],
