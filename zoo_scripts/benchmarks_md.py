@@ -65,6 +65,10 @@ OPEN_QUESTIONS = """## Open questions
   (`exploration_noise_color=1`) caught there within its first 1,000 policy steps but was level with white noise by
   50k environment steps. Whether it holds to 100k, and on cartpole's 3 seeds, is not measured yet
   ([reading a run](docs/diagnostics.md#signs-of-trouble)).
+- The LQR actor's head starts with latents that vary less between frames than the MLP actor's head, on every task;
+  where the critic is slow to learn (cheetah-run, ball_in_cup-catch, walker-walk's seed 1) the LQR mean widens
+  thousands of agent steps later ([reading a run](docs/diagnostics.md#signs-of-trouble)). What keeps the head's
+  latent narrow is not isolated.
 """
 
 

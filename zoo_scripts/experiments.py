@@ -6,7 +6,7 @@
     python zoo_scripts/experiments.py robustness --episodes 10
     python zoo_scripts/experiments.py retargeting --env reacher-easy --seeds 0 1   # goal frames for trained models
     python zoo_scripts/experiments.py ladder --seeds 0 1 2 --threads 1   # states: minutes, the loop to iterate on
-    python zoo_scripts/experiments.py long-budget --seeds 0 --threads 1  # the default to 500k env steps, across sessions
+    python zoo_scripts/experiments.py long-budget --seeds 0 --threads 1  # the default to 500k env steps, resumable
     python zoo_scripts/experiments.py summary     # publish the runs finished so far (also after each run)
     python zoo_scripts/experiments.py report
 
