@@ -30,7 +30,7 @@ from zoo_scripts.registry import (
     pins_note,
     same_run,
 )
-from zoo_scripts.run_statistics import iqm_with_interval, mean_interval
+from zoo_scripts.run_statistics import finished_curves, iqm_with_interval, mean_interval
 
 
 def experiment_runs(experiment: str, task: str, profile: str) -> Path:
@@ -217,8 +217,8 @@ def collect(experiment: str, variants: list[str], seeds: list[int], task: str, p
                 extra = {"diagnostics": {tag: float(np.mean([d[tag] for d in diagnostics])) for tag in tags}}
             else:
                 extra = {}
-            counted = [i for i, c in enumerate(curves) if budget is None or c["env_steps"][-1] >= budget]
-            counted = counted or list(range(len(curves)))
+            finished = finished_curves({"seeds": seeds_found, "curves": curves}, budget) if budget is not None else {}
+            counted = [i for i, seed in enumerate(seeds_found) if seed in finished] or list(range(len(curves)))
             finals, episode_stds = [finals[i] for i in counted], [episode_stds[i] for i in counted]
             point, low, high = iqm_with_interval(finals)
             curve_mean = float(np.mean([np.mean(curves[i]["mean_return"]) for i in counted]))  # area under the curve
