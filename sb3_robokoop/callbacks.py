@@ -17,8 +17,9 @@ from typing import Any
 
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_robokoop.training_state import capture_training_state, restore_training_state
+from sb3_robokoop.training_state import capture_env_state, capture_training_state, restore_env_state, restore_training_state
 from sb3_robokoop.validation import check_int, check_non_negative
 
 
@@ -138,17 +139,24 @@ class AtomicCheckpointCallback(BaseCallback):
     A crash at any moment leaves ``latest.json`` naming a complete checkpoint. Resume with
     :func:`load_latest_checkpoint` or ``zoo_scripts/resume.py``.
 
+    With ``evaluation_env``, the training state also holds that environment (its episode generator), which
+    :func:`restore_evaluation_env` puts back: the evaluations after a resume then play the episodes that a run never
+    interrupted plays, not the first ones of a freshly seeded environment.
+
     :param save_freq: environment steps (per env) between checkpoints.
     :param save_path: folder of the checkpoints.
     :param keep: how many complete checkpoints to keep.
     :param save_at_end: also checkpoint when ``learn`` ends, so re-running a finished run trains nothing.
     :param verbose: verbosity, as in SB3's callbacks.
+    :param evaluation_env: the environment an ``EvalCallback`` evaluates in, to checkpoint too (None: not kept).
     """
 
-    def __init__(self, save_freq: int, save_path: str, keep: int = 1, save_at_end: bool = True, verbose: int = 0) -> None:
+    def __init__(self, save_freq: int, save_path: str, keep: int = 1, save_at_end: bool = True, verbose: int = 0,
+                 evaluation_env: VecEnv | None = None) -> None:
         super().__init__(verbose)
         save_freq, keep = check_int("save_freq", save_freq), check_int("keep", keep)
         self.save_freq, self.save_path, self.keep, self.save_at_end = save_freq, save_path, keep, bool(save_at_end)
+        self.evaluation_env = evaluation_env
         self._due = False
 
     def _on_step(self) -> bool:
@@ -178,8 +186,11 @@ class AtomicCheckpointCallback(BaseCallback):
         self.model.save(os.path.join(self.save_path, files["model"]))
         if getattr(self.model, "replay_buffer", None) is not None:
             self.model.save_replay_buffer(os.path.join(self.save_path, files["replay_buffer"]))
+        state = capture_training_state(self.model)
+        if self.evaluation_env is not None:
+            state["evaluation_env"] = capture_env_state(self.evaluation_env)
         with open(os.path.join(self.save_path, files["training_state"]), "wb") as f:
-            pickle.dump(capture_training_state(self.model), f)
+            pickle.dump(state, f)
         previous = latest.get("history", [])
         history = [*previous, {**files, "num_timesteps": step}][-self.keep :]
         tmp = manifest + ".tmp"
@@ -229,3 +240,24 @@ def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = Non
         with open(state_path, "rb") as f:
             restore_training_state(model, pickle.load(f))
     return model
+
+
+def restore_evaluation_env(save_path: str, evaluation_env: VecEnv) -> bool:
+    """Put the evaluation environment of the newest checkpoint of ``save_path`` back into ``evaluation_env``.
+
+    Returns False, leaving the environment as it is, where the checkpoint holds none (it was written without
+    ``evaluation_env``, or that environment cannot be captured: see :func:`~sb3_robokoop.training_state.capture_env_state`).
+
+    :param save_path: the checkpoint folder an ``AtomicCheckpointCallback`` wrote.
+    :param evaluation_env: the evaluation environment of the resumed run, built as the checkpointed one was.
+    """
+    manifest = _read_manifest(os.path.join(save_path, "latest.json"))
+    state_path = os.path.join(save_path, manifest.get("training_state", ""))
+    if not manifest.get("training_state") or not os.path.exists(state_path):
+        return False
+    with open(state_path, "rb") as f:
+        state = pickle.load(f).get("evaluation_env")
+    if state is None:
+        return False
+    restore_env_state(evaluation_env, state)
+    return True

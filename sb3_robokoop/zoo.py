@@ -136,24 +136,30 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
 
     The callbacks of a resumed part count their steps from the run's start too, so the
     evaluations, checkpoints and logs fall on the same steps as in a run never interrupted,
-    wherever the checkpoint it resumed from lies between two evaluations.
+    wherever the checkpoint it resumed from lies between two evaluations. The checkpoints hold
+    the evaluation environment as well, so those evaluations also play the same episodes.
 
     :param save_path: the checkpoint folder.
     :param save_freq: agent steps between checkpoints.
     """
     from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.utils import ALGOS
+    from stable_baselines3.common.callbacks import EvalCallback
 
-    from sb3_robokoop.callbacks import AtomicCheckpointCallback, load_latest_checkpoint
+    from sb3_robokoop.callbacks import AtomicCheckpointCallback, load_latest_checkpoint, restore_evaluation_env
     from sb3_robokoop.validation import check_int
 
     save_freq = check_int("checkpoint_freq", save_freq)
     create_callbacks, setup_experiment, learn = (ExperimentManager.create_callbacks, ExperimentManager.setup_experiment,
                                                  ExperimentManager.learn)
 
+    def evaluation_env(self):
+        return next((callback.eval_env for callback in self.callbacks if isinstance(callback, EvalCallback)), None)
+
     def create_with_checkpoints(self) -> None:
         create_callbacks(self)
-        self.callbacks.append(AtomicCheckpointCallback(max(save_freq // self.n_envs, 1), save_path))
+        self.callbacks.append(AtomicCheckpointCallback(max(save_freq // self.n_envs, 1), save_path,
+                                                       evaluation_env=evaluation_env(self)))
 
     def setup_or_resume(self):
         result = setup_experiment(self)
@@ -171,6 +177,8 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
         kwargs = {"log_interval": self.log_interval} if self.log_interval > -1 else {}
         for callback in self.callbacks:  # EvalCallback and the zoo's others act where n_calls is a multiple of their period
             callback.n_calls = model.num_timesteps // self.n_envs
+        if evaluation_env(self) is not None:
+            restore_evaluation_env(save_path, evaluation_env(self))
         try:
             model.learn(max(self.n_timesteps - model.num_timesteps, 0), callback=self.callbacks, reset_num_timesteps=False,
                         **kwargs)

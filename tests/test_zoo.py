@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 
 from tests.helpers import skip_unless_ci
 
@@ -171,14 +172,17 @@ def test_zoo_models_load_in_a_fresh_process_with_identical_actions(trained, tmp_
 
 def test_checkpoint_dir_flag_starts_then_resumes_to_the_total(tmp_path):
     """A run checkpointed at 120 and 150 steps, between its evaluations every 100, resumes from 150 and still evaluates
-    at 200, the step a run never interrupted evaluates at (counted from the resume it would be 250)."""
+    at 200, the step a run never interrupted evaluates at (counted from the resume it would be 250); it ends with that
+    run's parameters, and its evaluation at 200 plays that run's episode there, not a fresh evaluation env's first."""
     (tmp_path / "tiny.yml").write_text(TINY_YAML)
 
-    def train(n_timesteps):
+    def train(n_timesteps, folder="."):
+        (tmp_path / folder).mkdir(exist_ok=True)
+        (tmp_path / folder / "tiny.yml").write_text(TINY_YAML)
         cmd = [sys.executable, str(ROOT / "zoo_scripts" / "train.py"), "--algo", "robokoop", "--env", ENV_ID, "-conf", "tiny.yml",
                "-n", str(n_timesteps), "--seed", "0", "--eval-freq", "100", "--eval-episodes", "1",
                "--checkpoint-dir", "ckpt", "--checkpoint-freq", "120"]
-        out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        out = subprocess.run(cmd, cwd=tmp_path / folder, capture_output=True, text=True, timeout=600)
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
         return out.stdout
 
@@ -191,9 +195,18 @@ def test_checkpoint_dir_flag_starts_then_resumes_to_the_total(tmp_path):
                           device="cpu")
     assert final.num_timesteps == 260
     assert json.loads((tmp_path / "ckpt" / "latest.json").read_text())["num_timesteps"] == 260
-    parts = [np.load(tmp_path / "logs" / "robokoop" / f"RoboKoop-cartpole-swingup-v0_{k}" / "evaluations.npz")["timesteps"]
+    parts = [np.load(tmp_path / "logs" / "robokoop" / f"RoboKoop-cartpole-swingup-v0_{k}" / "evaluations.npz")
              for k in (1, 2)]
-    assert [part.tolist() for part in parts] == [[100], [200]]
+    assert [part["timesteps"].tolist() for part in parts] == [[100], [200]]
+
+    train(260, "straight")
+    straight_run = tmp_path / "straight" / "logs" / "robokoop" / "RoboKoop-cartpole-swingup-v0_1"
+    straight = RoboKoop.load(straight_run / "RoboKoop-cartpole-swingup-v0.zip", device="cpu")
+    for key, value in straight.policy.state_dict().items():
+        assert th.equal(final.policy.state_dict()[key], value), key
+    evaluations = np.load(straight_run / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [100, 200]
+    np.testing.assert_array_equal(parts[1]["results"][0], evaluations["results"][1])
 
 
 def test_eval_env_gets_the_yaml_env_kwargs(tmp_path):
