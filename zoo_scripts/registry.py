@@ -169,6 +169,10 @@ SHARED_ABLATIONS = {
     # angle features that the MLP actor forms
     "self-predictive-mlp-transition-lifted-head": {"policy": {"self_predictive": True, "self_predictive_transition": "mlp",
                                                              "actor_head_arch": [1024]}},
+    # the control embedding read per step, B near unit scale: under "continuous" (B about dt L) the LQR's per-action
+    # gain at init falls with the action dimension (0.56, 0.42, 0.24 for 1, 2, 6 actions; about 1.07 for each per
+    # step), and an Adam step moves B dt times less than it moves a linear layer
+    "control-per-step": {"policy": {"control": "per_step"}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),
