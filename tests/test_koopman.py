@@ -128,6 +128,26 @@ def test_per_step_control_starts_with_unit_scale_columns_of_b(n_modes, action_di
     assert continuous.norm(dim=0).mean().item() < 0.12
 
 
+def _per_action_gains(action_dim: int, **kwargs) -> th.Tensor:
+    """The row norms of the LQR gain K_0 (one per action) of a freshly initialised 32-mode model, Q = R = I, T = 5."""
+    th.manual_seed(0)
+    a_op, b = SpectralKoopman(32, action_dim, **kwargs).linear_system()
+    gain, _ = LQRCost(64, action_dim, horizon=5).gains(a_op, b, th.zeros(64))
+    return gain.detach().norm(dim=1)
+
+
+def test_control_bound_one_starts_every_action_at_a_single_actions_gain():
+    """Under the default 1/sqrt(m) init each of six actions starts at about 1/sqrt(6) of a lone action's gain (B is
+    small, so K_0 is about linear in B); ``control_bound=1`` starts each at a lone action's, and for one action it is
+    the default itself."""
+    single = _per_action_gains(1)
+    assert th.equal(single, _per_action_gains(1, control_bound=1.0))
+    assert abs(_per_action_gains(6).mean().item() / single.item() - 6 ** -0.5) < 0.08
+    assert abs(_per_action_gains(6, control_bound=1.0).mean().item() / single.item() - 1) < 0.15
+    with pytest.raises(ValueError, match="control_bound"):
+        SpectralKoopman(4, 2, control_bound=0.0)
+
+
 @pytest.mark.parametrize("tau", [1, 5, 200])
 @pytest.mark.parametrize("method", ["cumsum", "vandermonde", "fft", "auto"])
 def test_parallel_rollout_equals_recurrence(tau, method):

@@ -173,6 +173,9 @@ SHARED_ABLATIONS = {
     # gain at init falls with the action dimension (0.56, 0.42, 0.24 for 1, 2, 6 actions; about 1.07 for each per
     # step), and an Adam step moves B dt times less than it moves a linear layer
     "control-per-step": {"policy": {"control": "per_step"}},
+    # the control embedding's init at +-1 for every action count (1/sqrt(m) by default): each action's LQR gain starts
+    # where a one-action task's does (cartpole's init is unchanged), with B still about dt L
+    "control-bound-1": {"policy": {"control_bound": 1.0}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

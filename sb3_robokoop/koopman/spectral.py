@@ -84,6 +84,11 @@ class SpectralKoopman(nn.Module):
         1/sqrt(3). Both describe every ZOH system; they differ in scale. Under ``"continuous"``
         an Adam step moves B, and so the LQR gain, ``dt`` times less than a step of a linear
         layer, and a shrinking dt shrinks B with it; ``"per_step"`` removes both (docs/choices.md).
+    :param control_bound: the half-width of ``L``'s uniform init, or None for the rule above (``1/sqrt(m)`` under
+        ``"continuous"``, ``1/sqrt(2n)`` under ``"per_step"``). Under ``"continuous"`` the LQR's gain for each action
+        starts about proportional to that action's column of B, so ``1/sqrt(m)`` starts each action of a
+        six-action task at 0.41x the gain of a one-action task's; ``1.0`` starts every action where a single
+        action starts by default (docs/choices.md).
     :param rollout: ``"cumsum"``, ``"vandermonde"`` (Toeplitz product), ``"fft"``, or ``"auto"``
         (cumsum while its rescaling stays well conditioned, else FFT beyond ``fft_threshold``
         steps and Toeplitz below).
@@ -104,6 +109,7 @@ class SpectralKoopman(nn.Module):
         rollout: str = "auto",
         fft_threshold: int = 32,
         control: str = "continuous",
+        control_bound: float | None = None,
     ) -> None:
         super().__init__()
         if mu_init not in MU_INIT_STRATEGIES:
@@ -121,9 +127,11 @@ class SpectralKoopman(nn.Module):
             raise ValueError(f"dt_init must be positive, got {dt_init!r}")
         if not dt_range > 1.0:
             raise ValueError(f"dt_range must be > 1, got {dt_range!r}")
+        if control_bound is not None and not control_bound > 0:
+            raise ValueError(f"control_bound must be positive or None, got {control_bound!r}")
         self.n_modes, self.action_dim = n_modes, action_dim
         self.mu_init, self.omega_init, self.rollout_method, self.fft_threshold = mu_init, omega_init, rollout, fft_threshold
-        self.control = control
+        self.control, self.control_bound = control, control_bound
         self.mu_bounds = (float(low), float(high))
         raw_mu = th.full((n_modes,), math.log((mu_value - low) / (high - mu_value)))  # logit of the position in the bounds
         if mu_init == "learnable":
@@ -139,7 +147,7 @@ class SpectralKoopman(nn.Module):
         self.log_dt_range = math.log(dt_range)
         self.raw_dt = nn.Parameter(th.tensor(0.0))  # sigmoid(0) = 1/2: dt starts at dt_init, the centre of its range
         # Control embedding L: R^m -> C^n, as real and imaginary weights (uniform init, see ``control``).
-        bound = 1.0 / math.sqrt(action_dim if control == "continuous" else 2 * n_modes)
+        bound = control_bound or 1.0 / math.sqrt(action_dim if control == "continuous" else 2 * n_modes)
         self.control_real = nn.Parameter(th.empty(n_modes, action_dim).uniform_(-bound, bound))
         self.control_imag = nn.Parameter(th.empty(n_modes, action_dim).uniform_(-bound, bound))
 

@@ -346,6 +346,8 @@ class RoboKoopPolicy(SACPolicy):
     :param dt_range: dt stays within [dt_init / dt_range, dt_init * dt_range] (default 2).
     :param control: ``"continuous"`` or ``"per_step"`` scale of the control embedding (spectral
         only; see ``SpectralKoopman``).
+    :param control_bound: the half-width of the control embedding's uniform init (spectral only; None: the rule of
+        ``control``, see ``SpectralKoopman``).
     :param lqr_horizon: T of the finite-horizon LQR (default 5).
     :param q_init: initial diagonal of Q.
     :param r_init: initial diagonal of R.
@@ -447,6 +449,7 @@ class RoboKoopPolicy(SACPolicy):
         dt_init: float | None = None,
         dt_range: float = 2.0,
         control: str = "continuous",
+        control_bound: float | None = None,
         lqr_horizon: int = 5,
         q_init: float = 1.0,
         r_init: float = 1.0,
@@ -504,7 +507,8 @@ class RoboKoopPolicy(SACPolicy):
                 raise ValueError(f"CnnPolicy needs uint8 image observations (H, W, 3 x frames, values 0-255), got "
                                  f"{observation_space}; scale float images to uint8, or use MlpPolicy for flat vectors")
         self.koopman_options = dict(dynamics=dynamics, mu_init=mu_init, omega_init=omega_init, dt_init=dt_init, dt_range=dt_range,
-                                    control=control, lqr_horizon=lqr_horizon, q_init=q_init, r_init=r_init, controller=controller,
+                                    control=control, control_bound=control_bound, lqr_horizon=lqr_horizon, q_init=q_init,
+                                    r_init=r_init, controller=controller,
                                     actor_features=actor_features, actor_head_arch=actor_head_arch,
                                     koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
@@ -527,7 +531,8 @@ class RoboKoopPolicy(SACPolicy):
         if opts["dynamics"] == "mlp":
             return MlpTransition(n_modes, action_dim)
         return SpectralKoopman(n_modes, action_dim, mu_init=opts["mu_init"], omega_init=opts["omega_init"],
-                               dt_init=opts["dt_init"], dt_range=opts["dt_range"], control=opts["control"])
+                               dt_init=opts["dt_init"], dt_range=opts["dt_range"], control=opts["control"],
+                               control_bound=opts["control_bound"])
 
     def _build(self, lr_schedule: Schedule) -> None:
         opts = self.koopman_options
