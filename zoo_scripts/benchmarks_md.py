@@ -68,7 +68,8 @@ OPEN_QUESTIONS = """## Open questions
 - The LQR actor's head starts with latents that vary less between frames than the MLP actor's head, on every task;
   where the critic is slow to learn (cheetah-run, ball_in_cup-catch, walker-walk's seed 1) the LQR mean widens
   thousands of agent steps later ([reading a run](docs/diagnostics.md#signs-of-trouble)). What keeps the head's
-  latent narrow is not isolated.
+  latent narrow is not isolated; neither a larger starting LQR gain nor B at unit scale fixed it
+  ([control scale](docs/choices.md#control-embedding-and-its-scale)).
 """
 
 
