@@ -140,7 +140,7 @@ class AtomicCheckpointCallback(BaseCallback):
     :func:`load_latest_checkpoint` or ``zoo_scripts/resume.py``.
 
     With ``evaluation_env``, the training state also holds that environment (its episode generator), which
-    :func:`restore_evaluation_env` puts back: the evaluations after a resume then play the episodes that a run never
+    :func:`load_latest_checkpoint` puts back: the evaluations after a resume then play the episodes that a run never
     interrupted plays, not the first ones of a freshly seeded environment.
 
     :param save_freq: environment steps (per env) between checkpoints.
@@ -216,7 +216,8 @@ def _read_manifest(path: str) -> dict[str, Any]:
         return json.load(f)
 
 
-def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = None, **load_kwargs: Any):
+def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = None, evaluation_env: VecEnv | None = None,
+                           **load_kwargs: Any):
     """Load the newest complete checkpoint of ``save_path``, or raise FileNotFoundError.
 
     The model comes back with its replay buffer and training state (random generators, and
@@ -227,6 +228,8 @@ def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = Non
     :param save_path: the checkpoint folder an ``AtomicCheckpointCallback`` wrote.
     :param algorithm_class: the algorithm to load with (``RoboKoop``, ``SAC``, ...).
     :param env: the environment to attach, as in ``load``.
+    :param evaluation_env: an evaluation environment, built as the checkpointed one was, to put the checkpoint's back
+        into where it holds one (``AtomicCheckpointCallback(evaluation_env=...)``); left as it is otherwise.
     """
     manifest = _read_manifest(os.path.join(save_path, "latest.json"))
     if not manifest:
@@ -238,26 +241,8 @@ def load_latest_checkpoint(save_path: str, algorithm_class: type, env: Any = Non
     state_path = os.path.join(save_path, manifest.get("training_state", ""))
     if manifest.get("training_state") and os.path.exists(state_path):
         with open(state_path, "rb") as f:
-            restore_training_state(model, pickle.load(f))
+            state = pickle.load(f)
+        restore_training_state(model, state)
+        if evaluation_env is not None and state.get("evaluation_env") is not None:
+            restore_env_state(evaluation_env, state["evaluation_env"])
     return model
-
-
-def restore_evaluation_env(save_path: str, evaluation_env: VecEnv) -> bool:
-    """Put the evaluation environment of the newest checkpoint of ``save_path`` back into ``evaluation_env``.
-
-    Returns False, leaving the environment as it is, where the checkpoint holds none (it was written without
-    ``evaluation_env``, or that environment cannot be captured: see :func:`~sb3_robokoop.training_state.capture_env_state`).
-
-    :param save_path: the checkpoint folder an ``AtomicCheckpointCallback`` wrote.
-    :param evaluation_env: the evaluation environment of the resumed run, built as the checkpointed one was.
-    """
-    manifest = _read_manifest(os.path.join(save_path, "latest.json"))
-    state_path = os.path.join(save_path, manifest.get("training_state", ""))
-    if not manifest.get("training_state") or not os.path.exists(state_path):
-        return False
-    with open(state_path, "rb") as f:
-        state = pickle.load(f).get("evaluation_env")
-    if state is None:
-        return False
-    restore_env_state(evaluation_env, state)
-    return True

@@ -146,7 +146,7 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
     from rl_zoo3.utils import ALGOS
     from stable_baselines3.common.callbacks import EvalCallback
 
-    from sb3_robokoop.callbacks import AtomicCheckpointCallback, load_latest_checkpoint, restore_evaluation_env
+    from sb3_robokoop.callbacks import AtomicCheckpointCallback, load_latest_checkpoint
     from sb3_robokoop.validation import check_int
 
     save_freq = check_int("checkpoint_freq", save_freq)
@@ -166,8 +166,8 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
         if result is None or not os.path.exists(os.path.join(save_path, "latest.json")):
             return result
         model, saved_hyperparams = result
-        resumed = load_latest_checkpoint(save_path, ALGOS[self.algo], env=model.get_env(), device=self.device,
-                                         tensorboard_log=self.tensorboard_log, verbose=self.verbose)
+        resumed = load_latest_checkpoint(save_path, ALGOS[self.algo], env=model.get_env(), evaluation_env=evaluation_env(self),
+                                         device=self.device, tensorboard_log=self.tensorboard_log, verbose=self.verbose)
         print(f"Resuming from {resumed.num_timesteps} steps ({save_path})")
         return resumed, saved_hyperparams
 
@@ -177,8 +177,6 @@ def use_atomic_checkpoints(save_path: str, save_freq: int) -> None:
         kwargs = {"log_interval": self.log_interval} if self.log_interval > -1 else {}
         for callback in self.callbacks:  # EvalCallback and the zoo's others act where n_calls is a multiple of their period
             callback.n_calls = model.num_timesteps // self.n_envs
-        if evaluation_env(self) is not None:
-            restore_evaluation_env(save_path, evaluation_env(self))
         try:
             model.learn(max(self.n_timesteps - model.num_timesteps, 0), callback=self.callbacks, reset_num_timesteps=False,
                         **kwargs)

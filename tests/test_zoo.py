@@ -174,7 +174,6 @@ def test_checkpoint_dir_flag_starts_then_resumes_to_the_total(tmp_path):
     """A run checkpointed at 120 and 150 steps, between its evaluations every 100, resumes from 150 and still evaluates
     at 200, the step a run never interrupted evaluates at (counted from the resume it would be 250); it ends with that
     run's parameters, and its evaluation at 200 plays that run's episode there, not a fresh evaluation env's first."""
-    (tmp_path / "tiny.yml").write_text(TINY_YAML)
 
     def train(n_timesteps, folder="."):
         (tmp_path / folder).mkdir(exist_ok=True)
