@@ -966,7 +966,7 @@ def test_the_contrastive_target_is_the_paired_curve_mean_difference_against_its_
 def test_the_paired_test_of_two_arms_is_the_t_test_of_their_per_seed_differences():
     """Seed by seed on the seeds both arms ran to the budget: the mean difference of the finals and of the curve means,
     the standard error of those differences, and the two-sided p of Student's t with n - 1 degrees of freedom,
-    computed here from its formula; the section prints them for each arm it pairs RoboKoop against."""
+    computed here from its formula; the section prints them for each task and arm it pairs RoboKoop against."""
     from zoo_scripts.benchmarks_md import paired_tests_section
 
     steps = [10_000 * k for k in range(1, 11)]
@@ -994,11 +994,17 @@ def test_the_paired_test_of_two_arms_is_the_t_test_of_their_per_seed_differences
     one = run_statistics.paired_test(robokoop, arm({0: robokoop["curves"][0]}), 100_000)
     assert one["seeds"] == [0] and one["final"] == {"difference": 0.0, "standard_error": None, "t": None, "p": None}
     pixels = {"task": "cartpole-swingup", "env_steps": 100_000, "results": {"robokoop": robokoop, "spr-mlp": spr_mlp}}
-    row = next(line for line in paired_tests_section(pixels).splitlines() if line.startswith("| spr-mlp"))
+    other = {"task": "reacher-easy", "env_steps": 100_000,
+             "results": {"robokoop": arm({0: robokoop["curves"][0]}), "contrastive": arm({0: spr_mlp["curves"][0]})}}
+    rows = [line for line in paired_tests_section([pixels, other]).splitlines() if line.startswith("| ") and "---" not in line]
     final, curve = test["final"], test["curve_mean"]
-    assert row.endswith(f"| 0, 1, 3 | {final['difference']:+.1f} ± {final['standard_error']:.1f} | {final['p']:.2f} | "
-                        f"{curve['difference']:+.1f} ± {curve['standard_error']:.1f} | {curve['p']:.2f} |")
-    assert paired_tests_section({**pixels, "results": {"robokoop": robokoop}}) == ""  # nothing to pair against
+    assert rows[1] == (f"| cartpole-swingup | spr-mlp | 0, 1, 3 | {final['difference']:+.1f} ± {final['standard_error']:.1f} | "
+                       f"{final['p']:.2f} | {curve['difference']:+.1f} ± {curve['standard_error']:.1f} | {curve['p']:.2f} |")
+    one_seed = [robokoop["curves"][0]["mean_return"][-1] - spr_mlp["curves"][0]["mean_return"][-1],
+                np.mean(robokoop["curves"][0]["mean_return"]) - np.mean(spr_mlp["curves"][0]["mean_return"])]
+    assert rows[2] == f"| reacher-easy | contrastive | 0 | {one_seed[0]:+.1f} |  | {one_seed[1]:+.1f} |  |"  # no error or p
+    assert len(rows) == 3  # the header and one row per task and arm that pair
+    assert paired_tests_section([{**pixels, "results": {"robokoop": robokoop}}]) == ""  # nothing to pair against
 
 
 def test_probe_table_shows_every_probed_variable_and_a_dash_where_a_model_was_probed_without_it(tmp_path, monkeypatch):

@@ -200,3 +200,45 @@ def test_every_figure_is_linked_from_a_page():
     pages = "\n".join(path.read_text() for path in [ROOT / "README.md", ROOT / "BENCHMARKS.md", *(ROOT / "docs").glob("*.md")])
     unlinked = [path.name for path in sorted((ROOT / "benchmarks").glob("*.png")) if f"benchmarks/{path.name})" not in pages]
     assert unlinked == []
+
+
+#: A markdown link to a page of this repository: its target file and its anchor, if any (not a URL, not a mail address).
+LOCAL_LINK = re.compile(r"\]\((?!https?:|mailto:)([^)#\s]*)(?:#([^)\s]+))?\)")
+
+
+def github_anchors(markdown: str) -> set[str]:
+    """The anchors GitHub gives a page's headings: the heading's text in lower case, every character that is not a
+    letter, digit, space, hyphen or underscore dropped, spaces as hyphens, and a repeated anchor numbered -1, -2, ..."""
+    anchors, seen = set(), {}
+    in_code = False
+    for line in markdown.splitlines():
+        if line.startswith("```"):
+            in_code = not in_code
+        if in_code or not re.match(r"#{1,6} ", line):
+            continue
+        text = re.sub(r"`|\*\*", "", line.lstrip("#").strip()).lower()
+        slug = "".join(c for c in text if c.isalnum() or c in " -_").replace(" ", "-")
+        count = seen.get(slug, 0)
+        seen[slug] = count + 1
+        anchors.add(slug if count == 0 else f"{slug}-{count}")
+    return anchors
+
+
+def test_github_anchors_follow_githubs_rules():
+    page = "# Benchmarks\n## Sample efficiency: cartpole-swingup\n## `make train` (`python x.py`)\n## Sample efficiency: cartpole-swingup\n"
+    assert github_anchors(page) == {"benchmarks", "sample-efficiency-cartpole-swingup", "make-train-python-xpy",
+                                    "sample-efficiency-cartpole-swingup-1"}
+
+
+def test_every_link_between_pages_finds_its_file_and_heading():
+    """A relative link in a tracked markdown page names a file that exists and, after '#', a heading of that page."""
+    pages = [path for path, _ in _tracked_text_files() if path.suffix == ".md"]
+    broken = []
+    for page in pages:
+        for target, anchor in LOCAL_LINK.findall(page.read_text()):
+            path = (page.parent / target).resolve() if target else page
+            if not path.exists():
+                broken.append(f"{page.relative_to(ROOT)}: {target}")
+            elif anchor and path.suffix == ".md" and anchor not in github_anchors(path.read_text()):
+                broken.append(f"{page.relative_to(ROOT)}: {target}#{anchor}")
+    assert broken == []

@@ -13,7 +13,8 @@ import json
 from pathlib import Path
 
 from zoo_scripts import paths
-from zoo_scripts.registry import CURRENT_ARMS, describe_pins, describe_variant, report_commands
+from zoo_scripts.aggregate import TASKS
+from zoo_scripts.registry import CURRENT_ARMS, DEFAULT_PROFILES, describe_pins, describe_variant, report_commands
 from zoo_scripts.report_cells import git_last_commit, iqm_cell, load_result, reached, score
 from zoo_scripts.report_sections import (
     aggregate_section,
@@ -223,33 +224,44 @@ PAIRED_ARMS = {"spr-mlp": "the same SPR-form self-prediction through an MLP tran
                "contrastive": "the contrastive loss alone, with the MLP actor"}
 
 
-def paired_tests_section(pixels: dict | None) -> str:
-    """RoboKoop against the arms without its Koopman dynamics and LQR actor, paired by seed (``paired_test``): does the
-    spectral Koopman model with the LQR actor beat the same self-prediction without them?"""
+def paired_tests_section(tasks: list[dict]) -> str:
+    """RoboKoop against the arms without its Koopman dynamics and LQR actor, paired by seed (``paired_test``), a row per
+    task of ``tasks`` (sample-efficiency result files) and arm: does the spectral Koopman model with the LQR actor beat
+    the same self-prediction without them?"""
 
-    if not pixels or "robokoop" not in pixels["results"]:
-        return ""
-    budget = pixels["env_steps"]
     rows = []
-    for arm, lacks in PAIRED_ARMS.items():
-        if arm not in pixels["results"]:
+    for data in tasks:
+        results, budget = data["results"], data["env_steps"]
+        if "robokoop" not in results:
             continue
-        test = paired_test(pixels["results"]["robokoop"], pixels["results"][arm], budget)
-        if not test["seeds"]:
-            continue
-        cells = []
-        for metric in ("final", "curve_mean"):
-            row = test[metric]
-            error = "" if row["standard_error"] is None else f" ± {row['standard_error']:.1f}"
-            cells += [f"{row['difference']:+.1f}{error}", "" if row["p"] is None else f"{row['p']:.2f}"]
-        rows.append(f"| {arm} ({lacks}) | {', '.join(map(str, test['seeds']))} | " + " | ".join(cells) + " |")
+        for arm in PAIRED_ARMS:
+            if arm not in results:
+                continue
+            test = paired_test(results["robokoop"], results[arm], budget)
+            if not test["seeds"]:
+                continue
+            cells = []
+            for metric in ("final", "curve_mean"):
+                row = test[metric]
+                error = "" if row["standard_error"] is None else f" ± {row['standard_error']:.1f}"
+                cells += [f"{row['difference']:+.1f}{error}", "" if row["p"] is None else f"{row['p']:.{2 if row['p'] >= 0.01 else 3}f}"]
+            rows.append(f"| {data['task']} | {arm} | {', '.join(map(str, test['seeds']))} | " + " | ".join(cells) + " |")
     if not rows:
         return ""
-    return "\n".join([f"## RoboKoop against the same losses without Koopman dynamics: {pixels['task']}", "",
-                      f"Paired by seed over the seeds both arms ran to {budget // 1000}k: robokoop minus the other arm, "
-                      "± the standard error of the per-seed differences, and the two-sided p of scipy's paired t-test.",
-                      "", "| robokoop against | seeds | return at the end | p | curve mean | p |",
-                      "| --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
+    arms = "; ".join(f"`{arm}`: {lacks}" for arm, lacks in PAIRED_ARMS.items())
+    return "\n".join(["## RoboKoop against the same losses without Koopman dynamics", "",
+                      f"Paired by seed over the seeds both arms ran to the budget ({arms}): robokoop minus the other arm, "
+                      "± the standard error of the per-seed differences, and the two-sided p of scipy's paired t-test "
+                      "where two or more seeds pair.", "", "| task | robokoop against | seeds | return at the end | p | curve mean | p |",
+                      "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
+
+
+def task_result_files() -> list[dict]:
+    """The sample-efficiency result file of each of the paper's tasks that has one, on the default profile, in the
+    paper's order."""
+    files = [json.loads(path.read_text()) for task in TASKS
+             if (path := paths.BENCH / f"sample_efficiency_{task}.json").exists()]
+    return [data for data in files if data["profile"] in DEFAULT_PROFILES]
 
 
 #: The generated page of the ablations and superseded variants, beside BENCHMARKS.md's current results.
@@ -340,10 +352,10 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     parts = [HEADER, summary_section(pixels, ladder), targets_section(pixels, ladder, long_budget)]
     commands = report_commands()
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
-    for name, (current, _) in zip(experiments, sections):
-        parts += [current, paired_tests_section(pixels) if name == "sample_efficiency" else ""]
+    parts += [current for current, _ in sections]
     probes = probe_tables()
-    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), long_budget_section(), probes_pointer(list(probes)),
+    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), paired_tests_section(task_result_files()),
+              long_budget_section(), probes_pointer(list(probes)),
               make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(),
               reacher_retargeting_section(), OPEN_QUESTIONS]
