@@ -16,6 +16,7 @@ from sb3_robokoop import RoboKoop
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
 from sb3_robokoop.envs import LinearPointMass
 from sb3_robokoop.returns import NStepReturns
+from sb3_robokoop.robokoop.robokoop import constant_share
 from tests.helpers import ACTION_ROUNDING, SMALL_POLICY, pixel_env, small_model, target_and_soft_values
 
 
@@ -124,6 +125,35 @@ def test_actor_head_arch_lifts_the_trunk_through_relu_layers_before_the_lqr_and_
     loaded = RoboKoop.load(tmp_path / "lifted", device="cpu")
     assert loaded.policy.koopman_options["actor_head_arch"] == [16, 12]
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], action)
+
+
+def test_feedforward_control_adds_a_learned_constant_to_the_lqr_mean_and_survives_save_load(tmp_path):
+    """``feedforward_control=True``: the mean is ``-K_0 y + k_0 + u_ff`` (computed here in NumPy from the LQR's gains,
+    the head's latent and ``u_ff``), ``u_ff`` starts at 0 and the actor loss moves it, and a saved model keeps it."""
+    model = small_model(policy_kwargs={**SMALL_POLICY, "feedforward_control": True})
+    actor = model.policy.actor
+    assert th.equal(actor.feedforward.detach(), th.zeros(model.action_space.shape[0]))
+    assert any(p is actor.feedforward for group in actor.optimizer.param_groups for p in group["params"])
+    model.learn(70)
+    feedforward = actor.feedforward.detach().numpy().astype(np.float64)
+    assert np.abs(feedforward).min() > 0  # the actor loss reaches it
+
+    obs = model.env.reset()
+    with th.no_grad():
+        y = actor.koopman_latent(model.policy.encoder, th.as_tensor(obs).float() / 255.0).numpy().astype(np.float64)
+        gain, offset = (t.numpy().astype(np.float64) for t in actor.lqr_gains())
+    low, high = model.action_space.low, model.action_space.high
+    expected = low + 0.5 * (np.tanh(offset - y @ gain.T + feedforward) + 1.0) * (high - low)
+    action = model.predict(obs, deterministic=True)[0]
+    np.testing.assert_allclose(action, expected, rtol=1e-4, atol=1e-5)
+    without = low + 0.5 * (np.tanh(offset - y @ gain.T) + 1.0) * (high - low)
+    assert np.abs(action - without).max() > 1e-4  # the term is in the action, not beside it
+
+    model.save(tmp_path / "feedforward")
+    loaded = RoboKoop.load(tmp_path / "feedforward", device="cpu")
+    assert loaded.policy.koopman_options["feedforward_control"] is True
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], action)
+    assert small_model().policy.actor.feedforward is None  # off unless asked for
 
 
 def _prediction_loss(model, batch, seed):
@@ -522,6 +552,10 @@ def test_bad_hyperparameters_name_themselves():
                           (dict(policy_kwargs={**SMALL_POLICY, "actor_head_arch": 1024}), "actor_head_arch must be a list"),
                           (dict(policy_kwargs={**SMALL_POLICY, "actor_head_arch": [64], "actor_features": "shared"}),
                            "actor_head_arch needs an actor head"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "feedforward_control": 1}),
+                           "feedforward_control must be True or False, got 1"),
+                          (dict(policy_kwargs={**SMALL_POLICY, "feedforward_control": True, "controller": "mlp"}),
+                           "feedforward_control=True needs controller='lqr'"),
                           (dict(policy_kwargs={**SMALL_POLICY, "lqr_horizon": 0}), "lqr_horizon")]:
         with pytest.raises(ValueError, match=match):
             small_model(**kwargs)
@@ -654,6 +688,29 @@ def test_actor_diagnostics_against_numpy():
     assert out["diagnostics/exploration_std"] == pytest.approx(np.exp(actor.log_std.detach().numpy()).mean(), rel=1e-6)
     assert out["diagnostics/actor_latent_spread"] == pytest.approx(y.numpy().std(axis=0, ddof=1).mean(), rel=1e-5)
     assert out["diagnostics/critic_latent_spread"] == pytest.approx(z.numpy().std(axis=0, ddof=1).mean(), rel=1e-5)
+    assert "diagnostics/actor_head_constant_share" not in out  # without the head's inputs
+
+
+def test_the_actor_heads_constant_share_is_its_batch_means_rms_over_its_rms_before_the_layernorm():
+    """``diagnostics/actor_head_constant_share``: the head's Linear output (computed here in NumPy from its weights)
+    before the LayerNorm, the RMS of its batch mean over its RMS; 1 for a batch of one frame repeated, near 0 for
+    inputs centred on the batch with no bias; a short run logs it."""
+    model = small_model()
+    model.learn(60)
+    linear = model.policy.actor.koopman_head[0]
+    weight, bias = (t.detach().numpy().astype(np.float64) for t in (linear.weight, linear.bias))
+    th.manual_seed(0)
+    y, z = th.randn(32, 32) * 0.1, th.randn(32, 32)
+    for inputs in (th.rand(32, linear.in_features) + 0.5, th.rand(1, linear.in_features).expand(32, -1)):
+        with th.no_grad():
+            out = model._actor_diagnostics(y, model.policy.actor.lqr_gains(), z, inputs)
+        pre = inputs.numpy().astype(np.float64) @ weight.T + bias
+        expected = np.sqrt((pre.mean(axis=0) ** 2).mean() / (pre ** 2).mean())
+        assert out["diagnostics/actor_head_constant_share"] == pytest.approx(expected, rel=1e-5)
+    assert out["diagnostics/actor_head_constant_share"] == pytest.approx(1.0, rel=1e-6)  # the last: one frame repeated
+    centred = th.randn(64, 8)
+    assert constant_share(centred - centred.mean(dim=0)) < 1e-6
+    assert 0.0 <= model.logger.name_to_value["diagnostics/actor_head_constant_share"] <= 1.0
 
 
 def test_q_scale_is_the_twins_batch_mean_and_spread_and_is_logged():

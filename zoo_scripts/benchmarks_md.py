@@ -68,9 +68,10 @@ OPEN_QUESTIONS = """## Open questions
   ([reading a run](docs/diagnostics.md#signs-of-trouble)).
 - The LQR actor's head starts with latents that vary less between frames than the MLP actor's head, on every task;
   where the critic is slow to learn (cheetah-run, ball_in_cup-catch, walker-walk's seed 1) the LQR mean widens
-  thousands of agent steps later ([reading a run](docs/diagnostics.md#signs-of-trouble)). What keeps the head's
-  latent narrow is not isolated; neither a larger starting LQR gain nor B at unit scale fixed it
-  ([control scale](docs/choices.md#control-embedding-and-its-scale)).
+  thousands of agent steps later ([reading a run](docs/diagnostics.md#signs-of-trouble)): before its LayerNorm one
+  vector shared by every frame outgrows their differences (`diagnostics/actor_head_constant_share`), for a reason
+  not isolated. A larger LQR gain, B at unit scale, a learned constant in the control and the latent as the head's
+  input did not fix it.
 """
 
 
@@ -251,8 +252,7 @@ def paired_tests_section(tasks: list[dict]) -> str:
     arms = "; ".join(f"`{arm}`: {lacks}" for arm, lacks in PAIRED_ARMS.items())
     return "\n".join(["## RoboKoop against the same losses without Koopman dynamics", "",
                       f"Paired by seed over the seeds both arms ran to the budget ({arms}): robokoop minus the other arm, "
-                      "± the standard error of the per-seed differences, and the two-sided p of scipy's paired t-test "
-                      "where two or more seeds pair.", "", "| task | robokoop against | seeds | return at the end | p | curve mean | p |",
+                      "± the standard error of the differences, and scipy's paired t-test's two-sided p.", "", "| task | robokoop against | seeds | return at the end | p | curve mean | p |",
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
 
 

@@ -176,6 +176,10 @@ SHARED_ABLATIONS = {
     # the control embedding's init at +-1 for every action count (1/sqrt(m) by default): each action's LQR gain starts
     # where a one-action task's does (cartpole's init is unchanged), with B still about dt L
     "control-bound-1": {"policy": {"control_bound": 1.0}},
+    # a learned constant added to the LQR's control (LQR tracking's reference control): the MLP actor's last layer has
+    # a bias for the batch's common action, the LQR mean only its head's output; on ball_in_cup's seed 1 at 2k agent
+    # steps it centred the mean but left the head's latent as narrow (docs/diagnostics.md)
+    "feedforward-control": {"policy": {"feedforward_control": True}},
 }
 #: The hyperparameter files of each profile: (RoboKoop, SB3 SAC).
 PROFILES = {"cpu": ("robokoop_cpu.yml", "sac.yml"), "paper": ("robokoop.yml", "sac.yml"),

@@ -107,12 +107,15 @@ class LQRActor(BasePolicy):
     :param head_input: what the head reads: ``"trunk"`` (the convolutional features) or ``"latent"``.
     :param exploration_std: ``"constant"`` (a learned state-independent std) or ``"latent"`` (a linear function of
         the latent).
+    :param feedforward_control: add a learned feedforward control ``u_ff`` (m,) to the LQR's, ``u = -K z + k + u_ff``
+        (``controller="lqr"`` only).
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, features_extractor: BaseFeaturesExtractor,
                  goal_encoder: BaseFeaturesExtractor, dynamics: nn.Module, lqr: LQRCost, log_std_init: float = -1.0,
                  controller: str = "lqr", hidden_dim: int = 1024, normalize_images: bool = True,
-                 koopman_head: nn.Module | None = None, head_input: str = "trunk", exploration_std: str = "constant") -> None:
+                 koopman_head: nn.Module | None = None, head_input: str = "trunk", exploration_std: str = "constant",
+                 feedforward_control: bool = False) -> None:
         super().__init__(observation_space, action_space, features_extractor=features_extractor,
                          normalize_images=normalize_images, squash_output=True)
         action_dim = int(np.prod(action_space.shape))
@@ -127,6 +130,7 @@ class LQRActor(BasePolicy):
         else:
             self.log_std, self.log_std_layer = nn.Parameter(th.full((action_dim,), float(log_std_init))), None
         self.goal_latent = nn.Parameter(th.zeros(features_dim))
+        self.feedforward = nn.Parameter(th.zeros(action_dim)) if feedforward_control else None
         self.register_buffer("goal_observation", th.zeros(observation_space.shape, dtype=th.float32))
         self.register_buffer("has_goal_observation", th.tensor(False))
         self.mlp_head = nn.Sequential(*create_mlp(features_dim, action_dim, [hidden_dim, hidden_dim])) if controller == "mlp" else None
@@ -136,7 +140,8 @@ class LQRActor(BasePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(log_std_init=self.log_std_init, controller=self.controller, exploration_std=self.exploration_std)
+        data.update(log_std_init=self.log_std_init, controller=self.controller, exploration_std=self.exploration_std,
+                    feedforward_control=self.feedforward is not None)
         return data
 
     def set_goal_observation(self, observation: np.ndarray) -> None:
@@ -216,7 +221,8 @@ class LQRActor(BasePolicy):
         return tuple((id(t), t._version) for t in tensors)
 
     def mean_from_features(self, features: th.Tensor, gains: tuple[th.Tensor, th.Tensor] | None = None) -> th.Tensor:
-        """The pre-tanh mean action for latents (B, 2n): ``-K_0 z + k_0``, or the MLP head.
+        """The pre-tanh mean action for latents (B, 2n): ``-K_0 z + k_0`` (``+ u_ff`` with a feedforward control), or
+        the MLP head.
 
         :param features: the latents (B, 2n).
         :param gains: ``lqr_gains()``'s result, when the caller has solved it already.
@@ -224,7 +230,8 @@ class LQRActor(BasePolicy):
         if self.mlp_head is not None:
             return self.mlp_head(features.float())
         gain, offset = gains if gains is not None else self.lqr_gains()
-        return offset - features.float() @ gain.transpose(0, 1)
+        mean = offset - features.float() @ gain.transpose(0, 1)
+        return mean if self.feedforward is None else mean + self.feedforward
 
     def log_std_from_features(self, features: th.Tensor) -> th.Tensor:
         """The exploration log-std for latents (B, 2n), clamped to ``LOG_STD_BOUNDS``: (B, m).
@@ -401,6 +408,11 @@ class RoboKoopPolicy(SACPolicy):
         ``encoder_lr``. Each per-loss Adam takes a step of about its learning rate whatever its loss's scale, so
         this, not a loss coefficient, sets how far that loss moves the encoder beside the critic's and the
         contrastive loss's steps. 0: the loss trains its own heads only. Default 1.0; only with ``self_predictive=True``.
+    :param feedforward_control: add a learned feedforward control to the LQR's, ``u = -K_0 z + k_0 + u_ff`` (LQR
+        tracking's reference control; ``u_ff`` starts at 0). Without it the LQR's mean has no free constant: the actor
+        loss's pull on the batch's mean action (the entropy term's, before the critic ranks actions) moves the head's
+        frame-independent output instead, which the head's LayerNorm turns into a latent that varies little between
+        frames (docs/diagnostics.md). Needs ``controller="lqr"``. Default False.
     :param exploration_std: ``"constant"`` (default): a learnable log-std per action dimension;
         ``"latent"``: a linear map of the actor's latent (state-dependent, as CURL's and SB3's actors),
         starting at ``log_std_init`` everywhere.
@@ -466,6 +478,7 @@ class RoboKoopPolicy(SACPolicy):
         self_predictive_transition: str = "dynamics",
         self_predictive_encoder_lr_scale: float = 1.0,
         exploration_std: str = "constant",
+        feedforward_control: bool = False,
         weight_init: str = "default",
         augmentation_noise: float = 0.01,
     ) -> None:
@@ -482,7 +495,7 @@ class RoboKoopPolicy(SACPolicy):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
         for name, flag in (("prediction_trains_encoder", prediction_trains_encoder), ("self_predictive", self_predictive),
-                           ("self_predictive_head", self_predictive_head)):
+                           ("self_predictive_head", self_predictive_head), ("feedforward_control", feedforward_control)):
             if not isinstance(flag, bool):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
         if not isinstance(actor_head_arch, (list, tuple)):
@@ -492,6 +505,9 @@ class RoboKoopPolicy(SACPolicy):
         if actor_head_arch and actor_features == "shared":
             raise ValueError("actor_head_arch needs an actor head (actor_features 'own_head' or 'latent_head'); with "
                              f"actor_features='shared' there is no head to give hidden layers, got {actor_head_arch}")
+        if feedforward_control and controller != "lqr":
+            raise ValueError(f"feedforward_control=True needs controller='lqr' (the MLP mean has biases of its own), "
+                             f"got controller={controller!r}")
         if dynamics == "mlp" and controller != "mlp":
             raise ValueError(f"dynamics='mlp' needs controller='mlp': the LQR needs linear dynamics (spectral or dense), "
                              f"got controller={controller!r}")
@@ -516,7 +532,8 @@ class RoboKoopPolicy(SACPolicy):
                                     self_predictive_target=self_predictive_target,
                                     self_predictive_transition=self_predictive_transition,
                                     self_predictive_encoder_lr_scale=self_predictive_encoder_lr_scale,
-                                    exploration_std=exploration_std, weight_init=weight_init,
+                                    exploration_std=exploration_std, feedforward_control=feedforward_control,
+                                    weight_init=weight_init,
                                     augmentation_noise=augmentation_noise)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=net_arch or [1024, 1024],
                          activation_fn=activation_fn, log_std_init=log_std_init, features_extractor_class=features_extractor_class,
@@ -553,7 +570,7 @@ class RoboKoopPolicy(SACPolicy):
                               normalize_images=self.normalize_images,
                               koopman_head=self._make_actor_head(opts["actor_features"]),
                               head_input="latent" if opts["actor_features"] == "latent_head" else "trunk",
-                              exploration_std=opts["exploration_std"],
+                              exploration_std=opts["exploration_std"], feedforward_control=opts["feedforward_control"],
                               ).to(self.device)
         critic_kwargs = dict(self.critic_kwargs, features_dim=features_dim, share_features_extractor=True)
         self.critic = RoboKoopCritic(features_extractor=self.encoder, **critic_kwargs).to(self.device)

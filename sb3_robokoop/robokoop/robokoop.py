@@ -79,6 +79,17 @@ def soft_update(params, target_params, tau: float) -> None:
             target.lerp_(param, tau)
 
 
+def constant_share(outputs: th.Tensor) -> float:
+    """How much of a batch of outputs (B, d) is one vector shared by every sample: the RMS of their batch mean over
+    their RMS, from 0 (nothing shared) to 1 (every sample gives the same vector). Before a LayerNorm, a share near 1
+    means every input is mapped to nearly the same latent, whatever their differences, since the LayerNorm rescales
+    by the whole vector's size.
+
+    :param outputs: the outputs (B, d).
+    """
+    return (outputs.mean(dim=0).pow(2).mean() / outputs.pow(2).mean()).sqrt().item()
+
+
 class Encodings(NamedTuple):
     """The encodings of one gradient step's batch (B samples, the first P also predicted H steps).
 
@@ -737,11 +748,13 @@ class RoboKoop(SAC):
             q = th.cat(current_q, dim=1).float().mean(dim=1)
         return {"diagnostics/q_value_mean": q.mean().item(), "diagnostics/q_value_spread": q.std().item()}
 
-    def _actor_diagnostics(self, latents: th.Tensor, gains, critic_latents: th.Tensor) -> dict[str, float]:
+    def _actor_diagnostics(self, latents: th.Tensor, gains, critic_latents: th.Tensor,
+                           head_inputs: th.Tensor | None = None) -> dict[str, float]:
         """What explains the actor's learning: the LQR gain and B, the state-dependent spread of the
         pre-tanh mean over the batch against the exploration std it competes with, and how much the
         actor's latent varies over the batch beside the critic's (an own head that has not learned
-        the state gives a near-constant latent, hence a near-constant action)."""
+        the state gives a near-constant latent, hence a near-constant action). With the head's inputs, also how
+        much of the head's output before its LayerNorm is the same for every frame (``constant_share``)."""
         actor = self.policy.actor
         with th.no_grad():
             mean = actor.mean_from_features(latents, gains)
@@ -749,6 +762,8 @@ class RoboKoop(SAC):
                    "diagnostics/exploration_std": actor.log_std_from_features(latents).exp().mean().item(),
                    "diagnostics/actor_latent_spread": latents.std(dim=0).mean().item(),
                    "diagnostics/critic_latent_spread": critic_latents.std(dim=0).mean().item()}
+            if actor.koopman_head is not None and head_inputs is not None:
+                out["diagnostics/actor_head_constant_share"] = constant_share(actor.koopman_head[:-1](head_inputs.float()))
             if gains is not None:
                 _, b = actor.dynamics.linear_system()
                 out.update({"diagnostics/gain_norm": gains[0].norm().item(), "diagnostics/b_norm": b.norm().item()})
@@ -774,7 +789,7 @@ class RoboKoop(SAC):
         logs = {}
         if self._is_diagnostic_step():
             with part("diagnostics"):
-                logs = self._actor_diagnostics(latents, gains, critic_latents)
+                logs = self._actor_diagnostics(latents, gains, critic_latents, encodings.actor_head_inputs)
         actor.optimizer.zero_grad()
         # only the actor's parameters: the Q networks' weight gradients (discarded by the critic's next zero_grad) are
         # not computed at all
