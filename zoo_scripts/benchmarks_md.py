@@ -48,30 +48,23 @@ standard deviation (ddof 0).
 #: Open questions, kept short and impersonal and free of figures: the measurements are in the sections they name.
 OPEN_QUESTIONS = """## Open questions
 
+Each is followed up on [reading a run](docs/diagnostics.md#signs-of-trouble).
+
 - Why the default's bf16 seeds stalled where its fp32 seeds did not is not isolated; the CPU profile trains in fp32.
 - With mu fixed the default's modes end near the unit circle (Eigenspectrum); earlier dense and learnable-mu arms
   learned contracting ones.
 - The paper's "100k" stands beside its table's train steps: Long budget sets the default beside both readings.
-- The fp32 long run dips mid-way while its training return rises
-  ([reading a run](docs/diagnostics.md#signs-of-trouble)).
-- The SPR-form loss's pull on the encoder is what the default gains on cartpole and what it loses on reacher; neither
-  its change target nor a quarter of its encoder step keeps both (Other tasks,
-  [reading a run](docs/diagnostics.md#signs-of-trouble)). The same loss through an MLP transition with the MLP actor
-  (`spr-mlp`) did better on reacher's two seeds, above CURL's figure on seed 0 and below it on seed 1. Through a
-  transition of its own beside the LQR actor (`self_predictive_transition="mlp"`) the encoder held reacher's arm
-  again and both seeds beat the default; a ReLU layer under the LQR's latent (`actor_head_arch`) added more on both
-  seeds, still below CURL's figure and below `spr-mlp`'s curve mean, and on cartpole's pixels one of its two seeds
-  gave up the loss's gain.
-- Ball_in_cup's seed 1 found no catch under white exploration noise with either actor; pink noise
-  (`exploration_noise_color=1`) caught there within its first 1,000 policy steps but was level with white noise by
-  50k environment steps. Whether it holds to 100k, and on cartpole's 3 seeds, is not measured yet
-  ([reading a run](docs/diagnostics.md#signs-of-trouble)).
-- The LQR actor's head starts with latents that vary less between frames than the MLP actor's head, on every task;
-  where the critic is slow to learn (cheetah-run, ball_in_cup-catch, walker-walk's seed 1) the LQR mean widens
-  thousands of agent steps later ([reading a run](docs/diagnostics.md#signs-of-trouble)): before its LayerNorm one
-  vector shared by every frame outgrows their differences (`diagnostics/actor_head_constant_share`), for a reason
-  not isolated. A larger LQR gain, B at unit scale, a learned constant in the control and the latent as the head's
-  input did not fix it.
+- The fp32 long run dips mid-way while its training return rises.
+- The SPR-form loss is what the default gains on cartpole and what it loses on reacher; neither its change target
+  nor a quarter of its encoder step keeps both. Through an MLP transition beside the LQR actor, and more with a ReLU
+  layer under the LQR's latent (`actor_head_arch`), both reacher seeds beat the default, below CURL's figure and
+  `spr-mlp`; on cartpole one of two such seeds gave up the loss's gain.
+- Ball_in_cup's seed 1 found no catch under white noise with either actor; pink noise (`exploration_noise_color=1`)
+  caught within 1,000 policy steps but was level with white noise by 50k environment steps.
+- The LQR actor's head starts narrower between frames than the MLP actor's on every task, and where the critic is
+  slow (cheetah-run, ball_in_cup-catch, walker-walk's seed 1) its mean widens thousands of agent steps later, its
+  output dominated by one vector shared by every frame (`diagnostics/actor_head_constant_share`). A larger gain, B
+  at unit scale, a learned constant in the control or the latent as input did not fix it.
 """
 
 
@@ -221,8 +214,8 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
 
 
 #: The arms RoboKoop is paired against, seed by seed, and what each lacks of it.
-PAIRED_ARMS = {"spr-mlp": "the same SPR-form self-prediction through an MLP transition, with the MLP actor",
-               "contrastive": "the contrastive loss alone, with the MLP actor"}
+PAIRED_ARMS = {"spr-mlp": "the same SPR-form self-prediction through an MLP transition, the MLP actor",
+               "contrastive": "the contrastive loss alone, the MLP actor"}
 
 
 def paired_tests_section(tasks: list[dict]) -> str:
@@ -251,8 +244,9 @@ def paired_tests_section(tasks: list[dict]) -> str:
         return ""
     arms = "; ".join(f"`{arm}`: {lacks}" for arm, lacks in PAIRED_ARMS.items())
     return "\n".join(["## RoboKoop against the same losses without Koopman dynamics", "",
-                      f"Paired by seed over the seeds both arms ran to the budget ({arms}): robokoop minus the other arm, "
-                      "± the standard error of the differences, and scipy's paired t-test's two-sided p.", "", "| task | robokoop against | seeds | return at the end | p | curve mean | p |",
+                      f"Paired by seed over the seeds both arms finished ({arms}): robokoop minus the other arm, "
+                      "± the standard error of the differences, and scipy's paired t-test's two-sided p.", "",
+                      "| task | robokoop against | seeds | return at the end | p | curve mean | p |",
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
 
 

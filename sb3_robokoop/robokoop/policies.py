@@ -409,10 +409,9 @@ class RoboKoopPolicy(SACPolicy):
         this, not a loss coefficient, sets how far that loss moves the encoder beside the critic's and the
         contrastive loss's steps. 0: the loss trains its own heads only. Default 1.0; only with ``self_predictive=True``.
     :param feedforward_control: add a learned feedforward control to the LQR's, ``u = -K_0 z + k_0 + u_ff`` (LQR
-        tracking's reference control; ``u_ff`` starts at 0). Without it the LQR's mean has no free constant: the actor
-        loss's pull on the batch's mean action (the entropy term's, before the critic ranks actions) moves the head's
-        frame-independent output instead, which the head's LayerNorm turns into a latent that varies little between
-        frames (docs/diagnostics.md). Needs ``controller="lqr"``. Default False.
+        tracking's reference control; ``u_ff`` starts at 0): the free constant in the action that the MLP actor's last
+        bias gives and the LQR's mean otherwise lacks. On ball_in_cup-catch it centred the mean but did not widen the
+        actor head's latent (docs/diagnostics.md). Needs ``controller="lqr"``. Default False.
     :param exploration_std: ``"constant"`` (default): a learnable log-std per action dimension;
         ``"latent"``: a linear map of the actor's latent (state-dependent, as CURL's and SB3's actors),
         starting at ``log_std_init`` everywhere.

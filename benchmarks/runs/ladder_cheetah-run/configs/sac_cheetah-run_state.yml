@@ -1,0 +1,3 @@
+RoboKoop/cheetah-run-state-v0:
+  n_timesteps: 25000
+  policy: MlpPolicy
