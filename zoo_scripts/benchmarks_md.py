@@ -55,10 +55,8 @@ Each is followed up on [reading a run](docs/diagnostics.md#signs-of-trouble).
   learned contracting ones.
 - The paper's "100k" stands beside its table's train steps: Long budget sets the default beside both readings.
 - The fp32 long run dips mid-way while its training return rises.
-- The SPR-form loss is what the default gains on cartpole and what it loses on reacher; neither its change target
-  nor a quarter of its encoder step keeps both. Through an MLP transition beside the LQR actor, and more with a ReLU
-  layer under the LQR's latent (`actor_head_arch`), both reacher seeds beat the default, below CURL's figure and
-  `spr-mlp`; on cartpole one of two such seeds gave up the loss's gain.
+- The SPR-form loss is what the default gains on cartpole and loses on reacher; its change target, a quarter of its
+  encoder step, an MLP transition and a ReLU layer under the LQR's latent each helped reacher, none to `spr-mlp`'s level.
 - Ball_in_cup's seed 1 found no catch under white noise with either actor; pink noise (`exploration_noise_color=1`)
   caught within 1,000 policy steps but was level with white noise by 50k environment steps.
 - The LQR actor's head starts narrower between frames than the MLP actor's on every task, and where the critic is
