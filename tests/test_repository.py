@@ -207,8 +207,10 @@ LOCAL_LINK = re.compile(r"\]\((?!https?:|mailto:)([^)#\s]*)(?:#([^)\s]+))?\)")
 
 
 def github_anchors(markdown: str) -> set[str]:
-    """The anchors GitHub gives a page's headings: the heading's text in lower case, every character that is not a
-    letter, digit, space, hyphen or underscore dropped, spaces as hyphens, and a repeated anchor numbered -1, -2, ..."""
+    """The anchors GitHub gives a page's headings: each heading's (``_anchor``, the report's own), a repeated one
+    numbered -1, -2, ..."""
+    from zoo_scripts.benchmarks_md import _anchor
+
     anchors, seen = set(), {}
     in_code = False
     for line in markdown.splitlines():
@@ -216,8 +218,7 @@ def github_anchors(markdown: str) -> set[str]:
             in_code = not in_code
         if in_code or not re.match(r"#{1,6} ", line):
             continue
-        text = re.sub(r"`|\*\*", "", line.lstrip("#").strip()).lower()
-        slug = "".join(c for c in text if c.isalnum() or c in " -_").replace(" ", "-")
+        slug = _anchor(line)
         count = seen.get(slug, 0)
         seen[slug] = count + 1
         anchors.add(slug if count == 0 else f"{slug}-{count}")

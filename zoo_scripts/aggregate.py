@@ -34,16 +34,16 @@ def finals_at_budget(row: dict, budget: int) -> dict[int, float]:
     return {seed: curve["mean_return"][-1] for seed, curve in finished_curves(row, budget).items()}
 
 
-def task_results(bench: Path | None = None) -> dict[str, dict]:
-    """The sample-efficiency result file of each task that has both arms, by task, from ``bench`` (default: the
-    repository's ``benchmarks/``)."""
+def task_results(bench: Path | None = None, arms: tuple[str, ...] = ARMS) -> dict[str, dict]:
+    """The sample-efficiency result file of each task that has all of ``arms`` (default: both compared arms), by task,
+    from ``bench`` (default: the repository's ``benchmarks/``)."""
     bench = paths.BENCH if bench is None else bench
     out = {}
     for task in TASKS:
         path = bench / f"sample_efficiency_{task}.json"
         if path.exists():
             data = json.loads(path.read_text())
-            if all(arm in data["results"] for arm in ARMS):
+            if all(arm in data["results"] for arm in arms):
                 out[task] = data
     return out
 

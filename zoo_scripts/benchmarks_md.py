@@ -13,8 +13,8 @@ import json
 from pathlib import Path
 
 from zoo_scripts import paths
-from zoo_scripts.aggregate import TASKS
-from zoo_scripts.registry import CURRENT_ARMS, DEFAULT_PROFILES, describe_pins, describe_variant, report_commands
+from zoo_scripts.aggregate import task_results
+from zoo_scripts.registry import CURRENT_ARMS, describe_pins, describe_variant, report_commands
 from zoo_scripts.report_cells import git_last_commit, iqm_cell, load_result, reached, score
 from zoo_scripts.report_sections import (
     aggregate_section,
@@ -248,14 +248,6 @@ def paired_tests_section(tasks: list[dict]) -> str:
                       "| --- | --- | --- | --- | --- | --- | --- |", *rows]) + "\n"
 
 
-def task_result_files() -> list[dict]:
-    """The sample-efficiency result file of each of the paper's tasks that has one, on the default profile, in the
-    paper's order."""
-    files = [json.loads(path.read_text()) for task in TASKS
-             if (path := paths.BENCH / f"sample_efficiency_{task}.json").exists()]
-    return [data for data in files if data["profile"] in DEFAULT_PROFILES]
-
-
 #: The generated page of the ablations and superseded variants, beside BENCHMARKS.md's current results.
 ARCHIVE_PAGE = "docs/benchmarks_archive.md"
 
@@ -346,7 +338,8 @@ def write_benchmarks_md(out: Path | None = None) -> None:
     sections = [experiment_section(name, data, commands) for name, data in experiments.items()]
     parts += [current for current, _ in sections]
     probes = probe_tables()
-    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(), paired_tests_section(task_result_files()),
+    parts += [other_tasks_section(), other_ladders_section(), aggregate_section(),
+              paired_tests_section(list(task_results(arms=("robokoop",)).values())),
               long_budget_section(), probes_pointer(list(probes)),
               make_train_section(), compute_section(),
               eigenspectrum_section(), robustness_section(), retargeting_section(),
