@@ -26,7 +26,49 @@ from sb3_robokoop.augment import center_crop
 from sb3_robokoop.validation import check_int
 
 
-def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
+class RunningCentre(nn.Module):
+    """Centres its inputs (B, d) over the batch: a BatchNorm that only subtracts the mean.
+
+    The trunk's ReLU features share a large mean that a linear layer maps to one vector for every frame; before a
+    LayerNorm it outweighs the frames' differences, so the latent after it barely varies between frames (an actor
+    head's ``constant_share`` near 1). Centring the input first leaves the linear layer only the differences (and its
+    bias). As in BatchNorm, a batch in training mode is centred on its own mean, through which the gradient passes,
+    so no loss can move the latent by the features' common part; a batch under autograd also folds its mean into a
+    running mean (``momentum`` per batch, the first batch sets it), which centres a single input and every input in
+    eval mode: acting, and a goal frame. A buffer, saved and loaded with the model.
+
+    :param num_features: the width d of the inputs.
+    :param momentum: the weight of each new batch's mean in the running mean (BatchNorm's default, 0.1).
+    """
+
+    def __init__(self, num_features: int, momentum: float = 0.1) -> None:
+        super().__init__()
+        if not 0.0 < momentum <= 1.0:
+            raise ValueError(f"momentum must be in (0, 1], got {momentum!r}")
+        self.momentum = momentum
+        self.register_buffer("running_mean", th.zeros(num_features))
+        self.register_buffer("initialised", th.zeros((), dtype=th.bool))
+
+    def forward(self, inputs: th.Tensor) -> th.Tensor:
+        """``inputs`` less their batch mean (training mode, more than one input), else less the running mean.
+
+        :param inputs: the features (B, d).
+        """
+        if not (self.training and inputs.shape[0] > 1):
+            return inputs - self.running_mean
+        batch_mean = inputs.mean(dim=0)
+        if th.is_grad_enabled():
+            with th.no_grad():
+                if bool(self.initialised):
+                    self.running_mean.lerp_(batch_mean.float(), self.momentum)
+                else:
+                    self.running_mean.copy_(batch_mean)
+                    self.initialised.fill_(True)
+        return inputs - batch_mean
+
+
+def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...] = (),
+                centre_input: bool = False) -> nn.Sequential:
     """Linear + LayerNorm to the ``features_dim`` reals of the latent, after ReLU hidden layers of ``hidden_dims``.
 
     Without hidden layers it is CURL's head. With them, an actor's own head lifts the trunk features nonlinearly
@@ -36,8 +78,9 @@ def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...
     :param in_features: the width of the input features.
     :param features_dim: the number of reals of the latent (2n for n complex modes).
     :param hidden_dims: widths of the ReLU hidden layers before the linear layer (empty: none).
+    :param centre_input: subtract a running mean of the inputs first (``RunningCentre``).
     """
-    layers: list[nn.Module] = []
+    layers: list[nn.Module] = [RunningCentre(in_features)] if centre_input else []
     for width in hidden_dims:
         layers += [nn.Linear(in_features, width), nn.ReLU()]
         in_features = width
@@ -138,12 +181,13 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         """
         return self.head(trunk_features)
 
-    def make_head(self, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
+    def make_head(self, hidden_dims: tuple[int, ...] = (), centre_input: bool = False) -> nn.Sequential:
         """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``).
 
         :param hidden_dims: widths of ReLU hidden layers before the head's linear layer.
+        :param centre_input: subtract a running mean of the trunk features first (``RunningCentre``).
         """
-        return latent_head(self.head[0].in_features, self.features_dim, hidden_dims)
+        return latent_head(self.head[0].in_features, self.features_dim, hidden_dims, centre_input)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         """The latent of float frames: ``project(trunk(observations))``.
@@ -195,12 +239,13 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
         """
         return self.net[-2:](trunk_features)
 
-    def make_head(self, hidden_dims: tuple[int, ...] = ()) -> nn.Sequential:
+    def make_head(self, hidden_dims: tuple[int, ...] = (), centre_input: bool = False) -> nn.Sequential:
         """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``).
 
         :param hidden_dims: widths of ReLU hidden layers before the head's linear layer.
+        :param centre_input: subtract a running mean of the trunk features first (``RunningCentre``).
         """
-        return latent_head(self.net[-2].in_features, self.features_dim, hidden_dims)
+        return latent_head(self.net[-2].in_features, self.features_dim, hidden_dims, centre_input)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         """The latent of state vectors: ``project(trunk(observations))``.

@@ -101,12 +101,16 @@ class SelfPredictiveHead(nn.Module):
         return model.rollout(start.float(), actions)
 
     def ema_pairs(self, head: nn.Module) -> tuple[list[th.Tensor], list[th.Tensor]]:
-        """``(online, target)`` tensors whose targets follow the online side by EMA: the head and the projection.
+        """``(online, target)`` tensors whose targets follow the online side by EMA: the head (with its floating-point
+        buffers, such as a ``RunningCentre``'s mean) and the projection.
 
         :param head: the actor's online head.
         """
-        online = [*head.parameters(), *self.projection.parameters()]
-        target = [*self.target_head.parameters(), *self.target_projection.parameters()]
+        def tensors(module: nn.Module) -> list[th.Tensor]:
+            return [*module.parameters(), *(b for b in module.buffers() if b.is_floating_point())]
+
+        online = [*tensors(head), *self.projection.parameters()]
+        target = [*tensors(self.target_head), *self.target_projection.parameters()]
         return online, target
 
     def loss(self, predicted: th.Tensor, target_latents: th.Tensor, mask: th.Tensor, start: th.Tensor | None = None,

@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
 from sb3_robokoop import RoboKoop
 from sb3_robokoop.callbacks import AuxiliaryLossCallback
+from sb3_robokoop.encoders import RunningCentre
 from sb3_robokoop.envs import LinearPointMass
 from sb3_robokoop.returns import NStepReturns
 from sb3_robokoop.robokoop.robokoop import constant_share
@@ -154,6 +155,86 @@ def test_feedforward_control_adds_a_learned_constant_to_the_lqr_mean_and_survive
     assert loaded.policy.koopman_options["feedforward_control"] is True
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], action)
     assert small_model().policy.actor.feedforward is None  # off unless asked for
+
+
+def test_running_centre_centres_each_training_batch_and_keeps_a_running_mean_for_single_and_eval_inputs():
+    """``RunningCentre``: in training mode a batch is centred on its own mean (gradient included: the common part of
+    the inputs gets none); under autograd the first batch sets the running mean and each later one moves it by
+    ``momentum`` (the recurrence in NumPy); a no-grad batch leaves it; one input, and every input in eval mode, is
+    centred on the running mean."""
+    centre = RunningCentre(3, momentum=0.25)
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(loc=5.0, size=(8, 3)) for _ in range(4)]
+    expected = batches[0].mean(0)
+    for i, batch in enumerate(batches):
+        inputs = th.tensor(batch, dtype=th.float32, requires_grad=True)
+        out = centre(inputs)
+        if i:
+            expected = 0.75 * expected + 0.25 * batch.mean(0)
+        np.testing.assert_allclose(centre.running_mean.numpy(), expected, rtol=1e-6)
+        np.testing.assert_allclose(out.detach().numpy(), batch - batch.mean(0), rtol=1e-5, atol=1e-5)
+        (grad,) = th.autograd.grad(out[:, 0].sum(), inputs)
+        np.testing.assert_allclose(grad.numpy(), 0.0, atol=1e-6)  # a shift of every input changes nothing
+    with th.no_grad():
+        np.testing.assert_allclose(centre(th.ones(8, 3)).numpy(), 0.0, atol=1e-6)
+    single = rng.normal(size=(1, 3))
+    np.testing.assert_allclose(centre(th.tensor(single, dtype=th.float32)).detach().numpy(), single - expected, rtol=1e-5)
+    centre.eval()
+    np.testing.assert_allclose(centre(th.tensor(batches[0], dtype=th.float32)).detach().numpy(), batches[0] - expected,
+                               rtol=1e-5)
+    np.testing.assert_allclose(centre.running_mean.numpy(), expected, rtol=1e-6)
+    with pytest.raises(ValueError, match="momentum"):
+        RunningCentre(3, momentum=0.0)
+
+
+def test_actor_head_centring_subtracts_the_trunks_running_mean_before_the_head_and_survives_save_load(tmp_path):
+    """``actor_head_centring=True``: over a run, the head's running mean is the recurrence (NumPy) of the batches of the
+    calls that train it (at least one per gradient step; acting and the no-grad targets leave it), the action (one
+    frame, eval mode) is the
+    LQR's on LayerNorm(W (f - mean) + b) (NumPy), the SPR-form loss's EMA head follows the mean, and a saved model
+    keeps it; without a head, or given a non-bool, the option is refused."""
+    model = small_model(policy_kwargs={**SMALL_POLICY, "actor_head_centring": True, "self_predictive": True})
+    policy = model.policy
+    head = policy.actor.koopman_head
+    assert [type(m).__name__ for m in head] == ["RunningCentre", "Linear", "LayerNorm"]
+    calls = []
+    head[0].register_forward_pre_hook(
+        lambda module, args: calls.append((module.training and th.is_grad_enabled() and len(args[0]) > 1,
+                                           args[0].detach().double().mean(0))))
+    model.learn(120)
+    trained = [batch_mean.numpy() for trains, batch_mean in calls if trains]
+    assert len(trained) >= model._n_updates > 0 and len(trained) < len(calls)
+    expected = trained[0]
+    for batch_mean in trained[1:]:
+        expected = (1 - head[0].momentum) * expected + head[0].momentum * batch_mean
+    mean = head[0].running_mean.numpy().astype(np.float64)
+    np.testing.assert_allclose(mean, expected, rtol=1e-4, atol=1e-6)
+    target_mean = policy.self_predictive.target_head[0].running_mean.numpy()
+    assert np.abs(target_mean).mean() > 0 and np.abs(target_mean - mean).mean() < np.abs(mean).mean()
+
+    obs = model.env.reset()
+    with th.no_grad():
+        trunk = policy.encoder.trunk(th.as_tensor(obs).float() / 255.0).numpy().astype(np.float64)
+        gain, offset = (t.numpy().astype(np.float64) for t in policy.actor.lqr_gains())
+    linear, norm = head[1], head[2]
+    x = (trunk - mean) @ linear.weight.detach().numpy().T + linear.bias.detach().numpy()
+    y = (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + norm.eps)
+    y = y * norm.weight.detach().numpy() + norm.bias.detach().numpy()
+    low, high = model.action_space.low, model.action_space.high
+    expected = low + 0.5 * (np.tanh(offset - y @ gain.T) + 1.0) * (high - low)
+    action = model.predict(obs, deterministic=True)[0]
+    np.testing.assert_allclose(action, expected, rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(head[0].running_mean.numpy(), mean.astype(np.float32))  # acting does not move it
+
+    model.save(tmp_path / "centred")
+    loaded = RoboKoop.load(tmp_path / "centred", device="cpu")
+    np.testing.assert_array_equal(loaded.policy.actor.koopman_head[0].running_mean.numpy(), mean.astype(np.float32))
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], action)
+    assert type(small_model().policy.actor.koopman_head[0]).__name__ == "Linear"  # off unless asked for
+    with pytest.raises(ValueError, match="actor_head_centring"):
+        small_model(policy_kwargs={**SMALL_POLICY, "actor_head_centring": True, "actor_features": "shared"})
+    with pytest.raises(ValueError, match="actor_head_centring"):
+        small_model(policy_kwargs={**SMALL_POLICY, "actor_head_centring": 1})
 
 
 def _prediction_loss(model, batch, seed):

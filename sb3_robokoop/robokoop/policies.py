@@ -371,6 +371,10 @@ class RoboKoopPolicy(SACPolicy):
         (default none: CURL's and To-KPM's head). The LQR's mean ``-K y + k`` is linear in the head's latent y, so
         with no hidden layer the policy is a linear map of the trunk features up to the LayerNorm; hidden layers let
         the actor loss learn a nonlinear lift for the LQR to act on. Needs an actor head.
+    :param actor_head_centring: the actor's own head subtracts a running mean of its input first
+        (``sb3_robokoop.encoders.RunningCentre``): the trunk's ReLU features share a mean that the head's linear layer
+        maps to one vector for every frame, which before the LayerNorm outweighs the frames' differences
+        (``diagnostics/actor_head_constant_share`` near 1). Needs an actor head. Default False.
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
@@ -467,6 +471,7 @@ class RoboKoopPolicy(SACPolicy):
         controller: str = "lqr",
         actor_features: str = "own_head",
         actor_head_arch: list[int] | tuple[int, ...] = (),
+        actor_head_centring: bool = False,
         koopman_lr: float = 1e-3,
         encoder_lr: float | None = None,
         encoder_updates: str = "per_loss",
@@ -494,7 +499,8 @@ class RoboKoopPolicy(SACPolicy):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
         for name, flag in (("prediction_trains_encoder", prediction_trains_encoder), ("self_predictive", self_predictive),
-                           ("self_predictive_head", self_predictive_head), ("feedforward_control", feedforward_control)):
+                           ("self_predictive_head", self_predictive_head), ("feedforward_control", feedforward_control),
+                           ("actor_head_centring", actor_head_centring)):
             if not isinstance(flag, bool):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
         if not isinstance(actor_head_arch, (list, tuple)):
@@ -504,6 +510,9 @@ class RoboKoopPolicy(SACPolicy):
         if actor_head_arch and actor_features == "shared":
             raise ValueError("actor_head_arch needs an actor head (actor_features 'own_head' or 'latent_head'); with "
                              f"actor_features='shared' there is no head to give hidden layers, got {actor_head_arch}")
+        if actor_head_centring and actor_features == "shared":
+            raise ValueError("actor_head_centring=True needs an actor head (actor_features 'own_head' or 'latent_head'); "
+                             "with actor_features='shared' there is no head to centre")
         if feedforward_control and controller != "lqr":
             raise ValueError(f"feedforward_control=True needs controller='lqr' (the MLP mean has biases of its own), "
                              f"got controller={controller!r}")
@@ -525,6 +534,7 @@ class RoboKoopPolicy(SACPolicy):
                                     control=control, control_bound=control_bound, lqr_horizon=lqr_horizon, q_init=q_init,
                                     r_init=r_init, controller=controller,
                                     actor_features=actor_features, actor_head_arch=actor_head_arch,
+                                    actor_head_centring=actor_head_centring,
                                     koopman_lr=koopman_lr, encoder_lr=encoder_lr,
                                     encoder_updates=encoder_updates, prediction_trains_encoder=prediction_trains_encoder,
                                     self_predictive=self_predictive, self_predictive_head=self_predictive_head,
@@ -621,13 +631,14 @@ class RoboKoopPolicy(SACPolicy):
             self.self_predictive_optimizer = self.optimizer_class(groups, lr=encoder_lr, **optimizer_kwargs)
 
     def _make_actor_head(self, actor_features: str) -> nn.Module | None:
-        """The actor's own head (``actor_head_arch``'s hidden layers, Linear + LayerNorm): on the trunk
-        (``own_head``), on the latent (``latent_head``), or none."""
+        """The actor's own head (``actor_head_centring``'s running centre, ``actor_head_arch``'s hidden layers,
+        Linear + LayerNorm): on the trunk (``own_head``), on the latent (``latent_head``), or none."""
         hidden_dims = tuple(self.koopman_options["actor_head_arch"])
+        centre = self.koopman_options["actor_head_centring"]
         if actor_features == "own_head":
-            return self.encoder.make_head(hidden_dims)
+            return self.encoder.make_head(hidden_dims, centre)
         if actor_features == "latent_head":
-            return latent_head(self.encoder.features_dim, self.encoder.features_dim, hidden_dims)
+            return latent_head(self.encoder.features_dim, self.encoder.features_dim, hidden_dims, centre)
         return None
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
