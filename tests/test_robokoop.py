@@ -95,6 +95,15 @@ def test_own_head_is_trained_by_the_actor_alone_and_its_latent_drives_the_lqr(ac
     np.testing.assert_allclose(action, low + 0.5 * (expected.numpy() + 1.0) * (high - low), rtol=1e-5, atol=1e-5)
 
 
+def lqr_action_of_head_output(model, pre_norm, norm, gain, offset):
+    """The squashed deterministic action (NumPy) of an actor head's output before its LayerNorm ``norm``: the LayerNorm,
+    the LQR's mean ``-K_0 y + k_0`` and tanh rescaled to the action space."""
+    y = (pre_norm - pre_norm.mean(-1, keepdims=True)) / np.sqrt(pre_norm.var(-1, keepdims=True) + norm.eps)
+    y = y * norm.weight.detach().numpy() + norm.bias.detach().numpy()
+    low, high = model.action_space.low, model.action_space.high
+    return low + 0.5 * (np.tanh(offset - y @ gain.T) + 1.0) * (high - low)
+
+
 def test_actor_head_arch_lifts_the_trunk_through_relu_layers_before_the_lqr_and_survives_save_load(tmp_path):
     """``actor_head_arch=[16, 12]``: the actor's head is Linear-ReLU-Linear-ReLU-Linear-LayerNorm on the trunk, its
     output (computed here by hand in NumPy from its weights) is the latent the LQR acts on, the actor loss trains its
@@ -114,11 +123,7 @@ def test_actor_head_arch_lifts_the_trunk_through_relu_layers_before_the_lqr_and_
         gain, offset = (t.numpy().astype(np.float64) for t in model.policy.actor.lqr_gains())
     (w1, b1), (w2, b2), (w3, b3) = [(m.weight.detach().numpy().astype(np.float64), m.bias.detach().numpy()) for m in linears]
     x = np.maximum(np.maximum(trunk @ w1.T + b1, 0.0) @ w2.T + b2, 0.0) @ w3.T + b3
-    norm = head[-1]
-    y = (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + norm.eps)
-    y = y * norm.weight.detach().numpy() + norm.bias.detach().numpy()
-    low, high = model.action_space.low, model.action_space.high
-    expected = low + 0.5 * (np.tanh(offset - y @ gain.T) + 1.0) * (high - low)
+    expected = lqr_action_of_head_output(model, x, head[-1], gain, offset)
     action = model.predict(obs, deterministic=True)[0]
     np.testing.assert_allclose(action, expected, rtol=1e-4, atol=1e-5)
 
@@ -216,12 +221,9 @@ def test_actor_head_centring_subtracts_the_trunks_running_mean_before_the_head_a
     with th.no_grad():
         trunk = policy.encoder.trunk(th.as_tensor(obs).float() / 255.0).numpy().astype(np.float64)
         gain, offset = (t.numpy().astype(np.float64) for t in policy.actor.lqr_gains())
-    linear, norm = head[1], head[2]
+    linear = head[1]
     x = (trunk - mean) @ linear.weight.detach().numpy().T + linear.bias.detach().numpy()
-    y = (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + norm.eps)
-    y = y * norm.weight.detach().numpy() + norm.bias.detach().numpy()
-    low, high = model.action_space.low, model.action_space.high
-    expected = low + 0.5 * (np.tanh(offset - y @ gain.T) + 1.0) * (high - low)
+    expected = lqr_action_of_head_output(model, x, head[2], gain, offset)
     action = model.predict(obs, deterministic=True)[0]
     np.testing.assert_allclose(action, expected, rtol=1e-4, atol=1e-5)
     np.testing.assert_array_equal(head[0].running_mean.numpy(), mean.astype(np.float32))  # acting does not move it
