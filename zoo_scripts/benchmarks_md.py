@@ -53,16 +53,15 @@ Each is followed up on [reading a run](docs/diagnostics.md#signs-of-trouble).
 - Why the default's bf16 seeds stalled where its fp32 seeds did not is not isolated; the CPU profile trains in fp32.
 - With mu fixed the default's modes end near the unit circle (Eigenspectrum); earlier dense and learnable-mu arms
   learned contracting ones.
-- The paper's "100k" stands beside its table's train steps: Long budget sets the default beside both readings.
-- The fp32 long run dips mid-way while its training return rises.
+- The paper's "100k" beside its table's train steps: Long budget shows both readings.
 - The SPR-form loss is what the default gains on cartpole and loses on reacher; its change target, a quarter of its
   encoder step, an MLP transition and a ReLU layer under the LQR's latent each helped reacher, none to `spr-mlp`'s level.
 - Ball_in_cup's seed 1 found no catch under white noise with either actor; pink noise (`exploration_noise_color=1`)
   caught within 1,000 policy steps but was level with white noise by 50k environment steps.
-- The LQR actor's head starts narrower between frames than the MLP actor's on every task, and where the critic is
-  slow (cheetah-run, ball_in_cup-catch, walker-walk's seed 1) its mean widens thousands of agent steps later, its
-  output dominated by one vector shared by every frame (`diagnostics/actor_head_constant_share`). A larger gain, B
-  at unit scale, a learned constant in the control or the latent as input did not fix it.
+- Where the critic is slow (cheetah, ball_in_cup, walker's seed 1) the LQR head stays narrow between frames for
+  thousands of agent steps: its Linear maps the trunk's mean to one vector for all frames
+  (`diagnostics/actor_head_constant_share`). `actor_head_centring` widens it from the start; one seed each so far
+  (ball_in_cup's seed 1: 887.9 against 283.6; reacher, never narrow: no gain).
 """
 
 
