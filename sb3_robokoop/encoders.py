@@ -78,7 +78,7 @@ def latent_head(in_features: int, features_dim: int, hidden_dims: tuple[int, ...
     :param in_features: the width of the input features.
     :param features_dim: the number of reals of the latent (2n for n complex modes).
     :param hidden_dims: widths of the ReLU hidden layers before the linear layer (empty: none).
-    :param centre_input: subtract a running mean of the inputs first (``RunningCentre``).
+    :param centre_input: centre the inputs on their batch's mean first (``RunningCentre``).
     """
     layers: list[nn.Module] = [RunningCentre(in_features)] if centre_input else []
     for width in hidden_dims:
@@ -185,7 +185,7 @@ class KoopmanCnnEncoder(BaseFeaturesExtractor):
         """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``).
 
         :param hidden_dims: widths of ReLU hidden layers before the head's linear layer.
-        :param centre_input: subtract a running mean of the trunk features first (``RunningCentre``).
+        :param centre_input: centre the trunk features on their batch's mean first (``RunningCentre``).
         """
         return latent_head(self.head[0].in_features, self.features_dim, hidden_dims, centre_input)
 
@@ -243,7 +243,7 @@ class KoopmanMlpEncoder(BaseFeaturesExtractor):
         """A new, independently initialised head on the trunk for the actor's own latent (``latent_head``).
 
         :param hidden_dims: widths of ReLU hidden layers before the head's linear layer.
-        :param centre_input: subtract a running mean of the trunk features first (``RunningCentre``).
+        :param centre_input: centre the trunk features on their batch's mean first (``RunningCentre``).
         """
         return latent_head(self.net[-2].in_features, self.features_dim, hidden_dims, centre_input)
 

@@ -180,7 +180,7 @@ SHARED_ABLATIONS = {
     # a bias for the batch's common action, the LQR mean only its head's output; on ball_in_cup's seed 1 at 2k agent
     # steps it centred the mean but left the head's latent as narrow (docs/diagnostics.md)
     "feedforward-control": {"policy": {"feedforward_control": True}},
-    # the actor's head centres the trunk features by a running mean before its Linear: their shared mean, mapped to one
+    # the actor's head centres the trunk features on the batch's mean before its Linear: their shared mean, mapped to one
     # vector for every frame, otherwise outweighs the frames' differences before the LayerNorm (docs/diagnostics.md)
     "actor-head-centring": {"policy": {"actor_head_centring": True}},
 }

@@ -371,10 +371,10 @@ class RoboKoopPolicy(SACPolicy):
         (default none: CURL's and To-KPM's head). The LQR's mean ``-K y + k`` is linear in the head's latent y, so
         with no hidden layer the policy is a linear map of the trunk features up to the LayerNorm; hidden layers let
         the actor loss learn a nonlinear lift for the LQR to act on. Needs an actor head.
-    :param actor_head_centring: the actor's own head subtracts a running mean of its input first
-        (``sb3_robokoop.encoders.RunningCentre``): the trunk's ReLU features share a mean that the head's linear layer
-        maps to one vector for every frame, which before the LayerNorm outweighs the frames' differences
-        (``diagnostics/actor_head_constant_share`` near 1). Needs an actor head. Default False.
+    :param actor_head_centring: the actor's own head centres its input on the batch's mean first (a running mean
+        for one frame and in eval mode; ``sb3_robokoop.encoders.RunningCentre``): the trunk's ReLU features share a
+        mean that the head's linear layer maps to one vector for every frame, which before the LayerNorm outweighs the
+        frames' differences (``diagnostics/actor_head_constant_share`` near 1). Needs an actor head. Default False.
     :param koopman_lr: learning rate of the prediction-loss optimiser of the dynamics (1e-3).
     :param encoder_lr: learning rate of the encoder and W under the critic and auxiliary
         losses (default: the critic's).
@@ -631,7 +631,7 @@ class RoboKoopPolicy(SACPolicy):
             self.self_predictive_optimizer = self.optimizer_class(groups, lr=encoder_lr, **optimizer_kwargs)
 
     def _make_actor_head(self, actor_features: str) -> nn.Module | None:
-        """The actor's own head (``actor_head_centring``'s running centre, ``actor_head_arch``'s hidden layers,
+        """The actor's own head (``actor_head_centring``'s centring, ``actor_head_arch``'s hidden layers,
         Linear + LayerNorm): on the trunk (``own_head``), on the latent (``latent_head``), or none."""
         hidden_dims = tuple(self.koopman_options["actor_head_arch"])
         centre = self.koopman_options["actor_head_centring"]
