@@ -62,7 +62,7 @@ class RunningCentre(nn.Module):
                 if bool(self.initialised):
                     self.running_mean.lerp_(batch_mean.float(), self.momentum)
                 else:
-                    self.running_mean.copy_(batch_mean)
+                    self.running_mean.copy_(batch_mean.float())
                     self.initialised.fill_(True)
         return inputs - batch_mean
 

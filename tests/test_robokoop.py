@@ -195,9 +195,8 @@ def test_running_centre_centres_each_training_batch_and_keeps_a_running_mean_for
 def test_actor_head_centring_subtracts_the_trunks_running_mean_before_the_head_and_survives_save_load(tmp_path):
     """``actor_head_centring=True``: over a run, the head's running mean is the recurrence (NumPy) of the batches of the
     calls that train it (at least one per gradient step; acting and the no-grad targets leave it), the action (one
-    frame, eval mode) is the
-    LQR's on LayerNorm(W (f - mean) + b) (NumPy), the SPR-form loss's EMA head follows the mean, and a saved model
-    keeps it; without a head, or given a non-bool, the option is refused."""
+    frame, eval mode) is the LQR's on LayerNorm(W (f - mean) + b) (NumPy), the SPR-form loss's EMA head follows the
+    mean, and a saved model keeps it; without a head, or given a non-bool, the option is refused."""
     model = small_model(policy_kwargs={**SMALL_POLICY, "actor_head_centring": True, "self_predictive": True})
     policy = model.policy
     head = policy.actor.koopman_head
