@@ -51,17 +51,16 @@ OPEN_QUESTIONS = """## Open questions
 Each is followed up on [reading a run](docs/diagnostics.md#signs-of-trouble).
 
 - Why the default's bf16 seeds stalled where its fp32 seeds did not is not isolated; the CPU profile trains in fp32.
-- With mu fixed the default's modes end near the unit circle (Eigenspectrum); earlier dense and learnable-mu arms
-  learned contracting ones.
+- With mu fixed the default's modes end near the unit circle (Eigenspectrum); dense and learnable-mu arms contracted.
 - The paper's "100k" beside its table's train steps: Long budget shows both readings.
-- The SPR-form loss is what the default gains on cartpole and loses on reacher; its change target, a quarter of its
-  encoder step, an MLP transition and a ReLU layer under the LQR's latent each helped reacher, none to `spr-mlp`'s level.
-- Ball_in_cup's seed 1 found no catch under white noise with either actor; pink noise (`exploration_noise_color=1`)
-  caught within 1,000 policy steps but was level with white noise by 50k environment steps.
-- Where the critic is slow (cheetah, ball_in_cup, walker's seed 1) the LQR head stays narrow between frames for
-  thousands of agent steps: its Linear maps the trunk's mean to one vector for all frames
-  (`diagnostics/actor_head_constant_share`). `actor_head_centring` widens it from the start; one seed each so far
-  (ball_in_cup's seed 1: 887.9 against 283.6; reacher, never narrow: no gain).
+- The SPR-form loss is the default's gain on cartpole and its loss on reacher; a change target, a quarter encoder
+  step, an MLP transition and a lifted LQR latent each helped reacher, none to `spr-mlp`'s level.
+- Ball_in_cup's seed 1 found no catch under white noise; pink noise (`exploration_noise_color=1`) caught within
+  1,000 policy steps, level with white noise by 50k environment steps.
+- Where the critic is slow (cheetah, ball_in_cup, walker's seed 1) the LQR head's Linear maps the trunk's mean to one
+  vector for all frames and its latent stays narrow (`diagnostics/actor_head_constant_share`). `actor_head_centring`
+  widens it but costs where it was wide: ball_in_cup 887.9 and 436.2 against 283.6 and 806.8, cartpole 427.2 and
+  435.1 against 751.0 and 742.2.
 """
 
 
@@ -177,14 +176,14 @@ def experiment_section(name: str, data: dict, commands: dict[str, str]) -> tuple
     png = paths.BENCH / f"{name}_{data['task']}.png"
     if png.exists():
         lines += ["", f"![{name}](benchmarks/{png.name})", "",
-                  "The thick line is the mean over seeds, each thin line one seed, and the band rliable's 95% stratified-"
-                  "bootstrap interval of the mean; the dotted lines are the paper's RoboKoop figure, DrQ's published one "
-                  "and the random-action return, where the task has them."]
+                  "Thick line: the mean over seeds; thin lines: one seed each; band: rliable's 95% stratified-bootstrap "
+                  "interval of the mean; dotted lines: the paper's RoboKoop figure, DrQ's published one and the "
+                  "random-action return, where the task has them."]
     wall_clock = paths.BENCH / f"{name}_wall_clock_{data['task']}.png"
     if wall_clock.exists():
         lines += ["", f"![{name}, against training time](benchmarks/{wall_clock.name})", "",
-                  "The same runs against their hours of training, evaluation included, each on the CPU and under the "
-                  f"load it ran with ([provenance]({ARCHIVE_PAGE}#provenance)): a run that shared its machine took longer."]
+                  "The same runs against their hours of training, evaluation included, on each run's CPU and load "
+                  f"([provenance]({ARCHIVE_PAGE}#provenance)): a run that shared its machine took longer."]
     title = lines[0]
     archive = []
     if others:
